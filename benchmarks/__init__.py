@@ -1,0 +1,1 @@
+"""Benchmarks: print figures and write results/benchmarks.json; never asserted in tests."""

@@ -1,0 +1,120 @@
+"""Typed configuration shared by the library, the CLI and the notebooks.
+
+Every constant of the simulator lives here once; modules take a config object (or the
+field they need) instead of repeating numbers. Units are stated per field: cells are
+grid cells of the simulator map (0.1 m), metres are metres.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+#: Root of the repository (the folder holding ``pyproject.toml``).
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+#: Environment variable naming the folder of maps in MapEx format.
+DATA_ENV_VAR = "MAPEXRL_DATA"
+
+#: Where the KTH maps are looked for when neither an argument nor the variable names a folder.
+DEFAULT_DATA_DIR = REPO_ROOT.parent / "shared" / "data" / "kth_test_maps"
+
+
+@dataclass(frozen=True)
+class GridConfig:
+    """Resolutions of the source files and of the simulator grid."""
+
+    raw_resolution_m: float = 0.05
+    """Resolution of ``occ_map.npy`` / ``valid_space.npy`` as MapEx ships them (m/px)."""
+    resolution_m: float = 0.1
+    """Resolution of the simulator grid after the 2x2 reduction (m/cell)."""
+
+    @property
+    def reduction(self) -> int:
+        return int(round(self.resolution_m / self.raw_resolution_m))
+
+
+@dataclass(frozen=True)
+class LidarConfig:
+    """2D LiDAR of SPEC section 2: 360 degrees, noise-free, known pose."""
+
+    n_beams: int = 2500
+    """Beams per scan, evenly spaced over 360 degrees."""
+    range_m: float = 20.0
+    """Maximum range (m); 200 cells at 0.1 m."""
+
+
+@dataclass(frozen=True)
+class PlanningConfig:
+    """Cost map and motion of SPEC section 2."""
+
+    inflation_cells: int = 1
+    """Observed walls are dilated by a (2k+1)x(2k+1) square; k = 1 gives the 3x3 kernel."""
+    max_cell_cost: int = 10
+    """Free-cell cost is clip(max_cell_cost - d, 1, max_cell_cost), d = chessboard distance
+    (cells) to the nearest non-free cell (MapEx)."""
+    unknown_cost: int = 10
+    """Cost of entering an unknown cell: traversable, at the highest free-cell cost."""
+    cells_per_step: int = 6
+    """One simulator step advances up to this many path cells (0.6 m)."""
+    goal_tolerance_m: float = 1.0
+    """A goal counts as reached within this Euclidean distance (m)."""
+
+
+@dataclass(frozen=True)
+class FrontierConfig:
+    """Frontier extraction of SPEC section 3."""
+
+    min_cells: int = 10
+    """Groups of *more* than this many 8-connected frontier cells are kept."""
+
+
+@dataclass(frozen=True)
+class MetricConfig:
+    """Predicted-map IoU of SPEC section 5."""
+
+    dilation_cells: int = 5
+    """Square dilation kernel (cells) applied to the prediction and the ground truth: 50 cm."""
+    occupied_threshold: float = 0.5
+    """Predicted mean >= this counts as occupied."""
+
+
+@dataclass(frozen=True)
+class StartConfig:
+    """Start-position sampler."""
+
+    min_wall_distance_m: float = 0.3
+    """Starts are at least this far (Euclidean, cell centre to wall cell centre) from any wall."""
+
+
+@dataclass(frozen=True)
+class Config:
+    """Everything a run needs; written next to its results."""
+
+    grid: GridConfig = field(default_factory=GridConfig)
+    lidar: LidarConfig = field(default_factory=LidarConfig)
+    planning: PlanningConfig = field(default_factory=PlanningConfig)
+    frontiers: FrontierConfig = field(default_factory=FrontierConfig)
+    metric: MetricConfig = field(default_factory=MetricConfig)
+    starts: StartConfig = field(default_factory=StartConfig)
+    data_dir: str | None = None
+    """Folder of maps in MapEx format; None = $MAPEXRL_DATA, else the shared KTH folder."""
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def resolve_data_dir(data_dir: str | os.PathLike | None = None) -> Path:
+    """Folder holding one sub-folder per map (MapEx format).
+
+    Order: the argument, then ``$MAPEXRL_DATA``, then ``../shared/data/kth_test_maps`` beside
+    the repository. A folder that holds ``kth_test_maps/`` (a MapEx clone) is accepted too.
+    The folder is returned even if it does not exist; :func:`mapexrl.maps.available_maps`
+    tells whether maps are there.
+    """
+    if data_dir is None:
+        data_dir = os.environ.get(DATA_ENV_VAR) or DEFAULT_DATA_DIR
+    path = Path(data_dir).expanduser()
+    if (path / "kth_test_maps").is_dir():
+        path = path / "kth_test_maps"
+    return path

@@ -1,0 +1,159 @@
+"""Slow, obviously correct implementations of the Numba kernels, for tests and benchmarks.
+
+Each function restates its kernel's definition (see the kernel's module docstring) in plain
+Python/NumPy/SciPy, with no attempt at speed, and returns the same values.
+"""
+from __future__ import annotations
+
+import heapq
+import math
+
+import numpy as np
+from scipy import ndimage
+
+from .grid import FREE, OCCUPIED, UNKNOWN
+
+UNREACHABLE = np.iinfo(np.int32).max
+
+
+def lidar_scan(ground_truth, observed, pose, dr, dc, steps):
+    """Reference of :meth:`mapexrl.lidar.Lidar.scan`: returns (free set, hit set, n_new) and
+    updates ``observed`` in place."""
+    H, W = ground_truth.shape
+    r0, c0 = int(pose[0]), int(pose[1])
+    before = observed.copy()
+    free, hit = set(), set()
+
+    def see_free(r, c):
+        free.add((r, c))
+        if observed[r, c] == UNKNOWN:
+            observed[r, c] = FREE
+
+    def see_hit(r, c):
+        hit.add((r, c))
+        observed[r, c] = OCCUPIED
+
+    see_free(r0, c0)
+    for k in range(len(dr)):
+        prev = (r0, c0)
+        for i in range(1, int(steps[k]) + 1):
+            r = r0 + math.floor(i * dr[k] + 0.5)
+            c = c0 + math.floor(i * dc[k] + 0.5)
+            if not (0 <= r < H and 0 <= c < W):
+                break
+            pr, pc = prev
+            if r != pr and c != pc and ground_truth[pr, c] and ground_truth[r, pc]:
+                see_hit(pr, c)
+                see_hit(r, pc)
+                break
+            if ground_truth[r, c]:
+                see_hit(r, c)
+                break
+            see_free(r, c)
+            prev = (r, c)
+    n_new = int(((before == UNKNOWN) & (observed != UNKNOWN)).sum())
+    return free, hit, n_new
+
+
+def frontiers(observed, min_cells=10):
+    """Reference of :func:`mapexrl.frontiers.find_frontiers`: (centres [K, 2], sizes [K], labels)."""
+    unknown = observed == UNKNOWN
+    near_unknown = ndimage.binary_dilation(unknown, structure=np.ones((3, 3), bool),
+                                           border_value=0)
+    # a cell is not its own neighbour: a free cell is never unknown, so dilation is exact here
+    mask = (observed == FREE) & near_unknown
+    lab, n = ndimage.label(mask, structure=np.ones((3, 3), int))
+    centres, sizes = [], []
+    labels = np.zeros(observed.shape, np.int32)
+    # scipy numbers components in raster order of their first cell, the order we want
+    for j in range(1, n + 1):
+        cells = np.argwhere(lab == j)  # raster order
+        if len(cells) <= min_cells:
+            continue
+        mean = cells.mean(axis=0)
+        d = ((cells - mean) ** 2).sum(axis=1)
+        best = int(np.argmin(d))  # first minimum = first in raster order
+        centres.append(cells[best])
+        sizes.append(len(cells))
+        labels[lab == j] = len(sizes)
+    return (np.array(centres, dtype=np.int64).reshape(-1, 2), np.array(sizes, dtype=np.int64),
+            labels)
+
+
+def cost_map(observed, inflation=1, max_cost=10, unknown_cost=10):
+    """Reference of :func:`mapexrl.planning.cost_map`."""
+    k = 2 * inflation + 1
+    blocked = ndimage.binary_dilation(observed == OCCUPIED, structure=np.ones((k, k), bool))
+    free = observed == FREE
+    if (~free).any():
+        d = ndimage.distance_transform_cdt(free, metric="chessboard")
+    else:
+        d = np.full(observed.shape, observed.shape[0] + observed.shape[1] + 1)
+    out = np.clip(max_cost - d, 1, max_cost).astype(np.int32)
+    out[observed == UNKNOWN] = unknown_cost
+    out[blocked] = 0
+    return out
+
+
+_MOVES = [(-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1)]
+
+
+def neighbours(cost, r, c):
+    """Allowed moves from (r, c): yields (rr, cc, weight, length)."""
+    H, W = cost.shape
+    for dr, dc in _MOVES:
+        rr, cc = r + dr, c + dc
+        if not (0 <= rr < H and 0 <= cc < W) or cost[rr, cc] == 0:
+            continue
+        if dr and dc:
+            if cost[r, cc] == 0 or cost[rr, c] == 0:
+                continue
+            yield rr, cc, 7 * int(cost[rr, cc]), math.sqrt(2.0)
+        else:
+            yield rr, cc, 5 * int(cost[rr, cc]), 1.0
+
+
+def distance_field(cost, start):
+    """Reference of :func:`mapexrl.planning.distance_field`: Dijkstra with a binary heap.
+    Returns the cost array (int64, UNREACHABLE where no path)."""
+    H, W = cost.shape
+    dist = np.full((H, W), UNREACHABLE, dtype=np.int64)
+    r0, c0 = int(start[0]), int(start[1])
+    dist[r0, c0] = 0
+    heap = [(0, r0, c0)]
+    while heap:
+        d, r, c = heapq.heappop(heap)
+        if d != dist[r, c]:
+            continue
+        for rr, cc, w, _ in neighbours(cost, r, c):
+            if d + w < dist[rr, cc]:
+                dist[rr, cc] = d + w
+                heapq.heappush(heap, (d + w, rr, cc))
+    return dist
+
+
+def path_cost(cost, cells):
+    """Cost of a path of cells under the motion model; raises AssertionError on an illegal move."""
+    total = 0
+    for (r, c), (rr, cc) in zip(cells[:-1], cells[1:]):
+        moves = {(a, b): w for a, b, w, _ in neighbours(cost, int(r), int(c))}
+        assert (int(rr), int(cc)) in moves, f"illegal move {(r, c)} -> {(rr, cc)}"
+        total += moves[(int(rr), int(cc))]
+    return total
+
+
+def iou(predicted_occupied, observed, ground_truth, valid_space, size=5):
+    """Reference of :class:`mapexrl.metrics.IoUMetric`, written as SPEC section 5 reads."""
+    P = np.asarray(predicted_occupied, bool)
+    G = np.asarray(ground_truth, bool)
+    unknown = observed == UNKNOWN
+    P_m = np.where(unknown, P, observed == OCCUPIED)
+    outside = (np.asarray(valid_space) == 0) & ~G
+    P_c = P_m & ~outside
+    se = np.ones((size, size), bool)
+    P_d = ndimage.binary_dilation(P_m, structure=se)
+    G_d = ndimage.binary_dilation(G, structure=se)
+    TP = int(np.sum(P_d & G))
+    FP = int(np.sum(P_m & P_c & ~G_d))
+    FN = int(np.sum(~P_d & G))
+    return TP / (TP + FP + FN) if TP + FP + FN else 1.0, TP, FP, FN

@@ -1,0 +1,94 @@
+"""Figures of maps. Drawing lives here, never inside the simulator or the kernels."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .grid import FREE, OCCUPIED, UNKNOWN  # noqa: E402
+from .maps import Map  # noqa: E402
+
+
+def map_image(m: Map) -> np.ndarray:
+    """RGB float image of a map: walls black, rooms light blue, other free space white."""
+    img = np.ones(m.shape + (3,), dtype=np.float32)
+    img[m.rooms] = (0.85, 0.92, 1.0)
+    img[m.ground_truth] = (0.0, 0.0, 0.0)
+    return img
+
+
+def observed_image(observed: np.ndarray) -> np.ndarray:
+    """RGB image of an observed map: free white, unknown grey, occupied black."""
+    img = np.empty(observed.shape + (3,), dtype=np.float32)
+    img[observed == FREE] = 1.0
+    img[observed == UNKNOWN] = 0.6
+    img[observed == OCCUPIED] = 0.0
+    return img
+
+
+def draw_map(ax, m: Map, title: str | None = None, scale_bar_m: float = 10.0) -> None:
+    """One map on ``ax`` with extent in metres and a scale bar."""
+    h, w = m.size_m
+    ax.imshow(map_image(m), extent=(0, w, h, 0), interpolation="nearest")
+    ax.plot([1, 1 + scale_bar_m], [h - 1, h - 1], color="crimson", lw=2)
+    ax.text(1 + scale_bar_m / 2, h - 1.5, f"{scale_bar_m:g} m", color="crimson", ha="center",
+            va="bottom", fontsize=7)
+    ax.set_title(title if title is not None else m.map_id, fontsize=9)
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def _grid_figure(items: Sequence[tuple[Map, str]], ncols: int, width_in: float = 14.0):
+    nrows = int(np.ceil(len(items) / ncols))
+    # row height follows the widest aspect in the row
+    aspects = [m.shape[0] / m.shape[1] for m, _ in items]
+    row_h = [max(aspects[i * ncols:(i + 1) * ncols]) * width_in / ncols + 0.4 for i in range(nrows)]
+    fig, axes = plt.subplots(nrows, ncols, figsize=(width_in, sum(row_h)),
+                             gridspec_kw={"height_ratios": row_h}, squeeze=False)
+    for ax in axes.ravel():
+        ax.axis("off")
+    for ax, (m, title) in zip(axes.ravel(), items):
+        ax.axis("on")
+        draw_map(ax, m, title)
+    fig.tight_layout()
+    return fig
+
+
+def save(fig, path: str | Path, dpi: int = 130) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def draw_test_maps(test_maps: Sequence[Map], path: str | Path) -> Path:
+    """The paper's Fig. 3: the test maps with their paper names and sizes."""
+    items = [(m, f"{m.paper_name or m.map_id} ({m.map_id}), {m.size_m[0]:.0f} x {m.size_m[1]:.0f} m")
+             for m in test_maps]
+    return save(_grid_figure(items, ncols=2), path)
+
+
+def draw_maps(maps_: Sequence[Map], path: str | Path, labels: dict[str, str] | None = None,
+              ncols: int = 3) -> Path:
+    """A grid of maps, titled with their id and an optional label (e.g. the split)."""
+    labels = labels or {}
+    items = [(m, f"{m.map_id} {labels.get(m.map_id, '')}".strip()) for m in maps_]
+    return save(_grid_figure(items, ncols=ncols), path)
+
+
+def draw_gallery(real: Sequence[Map], generated: Sequence[Map], path: str | Path) -> Path:
+    """Generated floor plans (left column) next to real ones (right column)."""
+    n = max(len(real), len(generated))
+    items: list[tuple[Map, str]] = []
+    for i in range(n):
+        for group, name in ((generated, "generated"), (real, "KTH")):
+            if i < len(group):
+                m = group[i]
+                items.append((m, f"{name}: {m.map_id}, {m.size_m[0]:.0f} x {m.size_m[1]:.0f} m"))
+    return save(_grid_figure(items, ncols=2 if real and generated else 1), path)
