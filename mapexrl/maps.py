@@ -187,8 +187,8 @@ def map_from_raw(map_id: str, occ: np.ndarray, valid: np.ndarray, grid: GridConf
 
 
 def _missing_maps_message(root: Path, map_id: str | None = None) -> str:
-    what = f"map {map_id!r}" if map_id else "no maps"
-    return (f"{what} not found in {root}. Point the project at a folder of maps in MapEx format "
+    what = f"map {map_id!r} not found" if map_id else "no maps found"
+    return (f"{what} in {root}. Point the project at a folder of maps in MapEx format "
             f"(one sub-folder per map holding occ_map.npy and valid_space.npy), e.g. the "
             f"kth_test_maps/ folder of a MapEx clone: pass --data DIR or set {DATA_ENV_VAR}=DIR. "
             f"Without KTH maps, generated floor plans can be used (mapexrl.generator).")
