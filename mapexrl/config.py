@@ -80,6 +80,39 @@ class MetricConfig:
 
 
 @dataclass(frozen=True)
+class ScoringConfig:
+    """Frontier scoring and the top-N slots (SPEC section 6)."""
+
+    n_beams: int = 250
+    """Beams per frontier raycast (MapEx)."""
+    range_m: float = 20.0
+    """Raycast range (m)."""
+    stop_probability: float = 0.8
+    """A probabilistic beam stops once the summed occupancy probability reaches this."""
+    top_n: int = 10
+    """Frontier slots of the policy (N)."""
+    dedup_radius_m: float = 5.0
+    dedup_score_tol: float = 0.01
+    crop_half_cells: int = 800
+    """Half width (cells) of the robot-centred map; frontiers beyond it are not candidates."""
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    """Budget, termination and reward (SPEC sections 2 and 7)."""
+
+    budget_steps: int = 500
+    """B: steps per episode (one step = up to 6 path cells, about 0.6 m; 500 steps ~ 300 m)."""
+    iou_stop: float = 0.95
+    """The episode ends once the predicted-map IoU reaches this."""
+    iou_every_k_steps: int = 0
+    """Besides every decision and the end, evaluate the IoU every k steps (0 = never): denser
+    IoU-versus-distance curves at the cost of one prediction per evaluation."""
+    reward_iou_offset: float = 0.4
+    """delta_IoU of the paper's reward max(0, IoU - delta) * 1000 + B_r."""
+
+
+@dataclass(frozen=True)
 class StartConfig:
     """Start-position sampler."""
 
@@ -97,6 +130,8 @@ class Config:
     frontiers: FrontierConfig = field(default_factory=FrontierConfig)
     metric: MetricConfig = field(default_factory=MetricConfig)
     starts: StartConfig = field(default_factory=StartConfig)
+    scoring: ScoringConfig = field(default_factory=ScoringConfig)
+    episode: EpisodeConfig = field(default_factory=EpisodeConfig)
     data_dir: str | None = None
     """Folder of maps in MapEx format; None = $MAPEXRL_DATA, else the shared KTH folder."""
 

@@ -1,0 +1,80 @@
+"""Global map predictors behind one interface (SPEC section 4).
+
+A predictor maps the observed map (float32, free 0 / unknown 0.5 / occupied 1) to a per-cell
+occupancy probability ``mean`` and an uncertainty ``variance`` on the same grid, both float32.
+Known cells are copied through: their mean is the observed occupancy (0 or 1) and their
+variance 0. The learned ensemble (issue 4) implements the same interface.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+from .grid import OCCUPIED, UNKNOWN
+
+
+def copy_known(observed: np.ndarray, mean: np.ndarray, variance: np.ndarray) -> None:
+    """Overwrite known cells in place: mean = observed occupancy, variance = 0."""
+    known = observed != UNKNOWN
+    mean[known] = observed[known] == OCCUPIED
+    variance[known] = 0.0
+
+
+class Predictor(ABC):
+    """``predict(observed) -> (mean, variance)``, float32 [H, W] each, known cells copied."""
+
+    #: short name used in result tables
+    name: str = "predictor"
+
+    @abstractmethod
+    def predict(self, observed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ...
+
+    def __call__(self, observed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.predict(observed)
+
+
+class ObservedOnlyPredictor(Predictor):
+    """No prediction: unknown cells are taken as free (mean 0), variance 0 everywhere.
+
+    Unknown is mapped to 0 rather than 0.5 so that the binary prediction (mean >= 0.5) does not
+    turn every unknown cell into a wall.
+    """
+
+    name = "observed"
+
+    def predict(self, observed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        mean = (observed == OCCUPIED).astype(np.float32)
+        return mean, np.zeros_like(mean)
+
+
+class FixedPredictor(Predictor):
+    """Deterministic test double: returns a fixed prior (mean, variance) with known cells copied.
+
+    With ``mean`` = the ground-truth walls it is an oracle; with a hand-made ``variance`` it
+    steers uncertainty-driven planners in tests; it costs only two array copies, so timing
+    benchmarks measure the rest of the code.
+    """
+
+    name = "fixed"
+
+    def __init__(self, mean: np.ndarray, variance: np.ndarray | float = 0.0):
+        self.mean = np.asarray(mean, dtype=np.float32)
+        var = np.broadcast_to(np.asarray(variance, dtype=np.float32), self.mean.shape)
+        if (var < 0).any():
+            raise ValueError("variance must be >= 0")
+        self.variance = np.ascontiguousarray(var)
+
+    def predict(self, observed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if observed.shape != self.mean.shape:
+            raise ValueError(f"observed map {observed.shape} does not match the predictor's "
+                             f"{self.mean.shape}")
+        mean, var = self.mean.copy(), self.variance.copy()
+        copy_known(observed, mean, var)
+        return mean, var
+
+    @classmethod
+    def oracle(cls, ground_truth: np.ndarray, variance: float = 0.25) -> "FixedPredictor":
+        """Mean = the ground-truth walls; a constant variance on unknown cells."""
+        return cls(ground_truth.astype(np.float32), variance)

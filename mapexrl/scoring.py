@@ -1,0 +1,176 @@
+"""Frontier scores and the top-N selection (SPEC section 6, paper section IV-B).
+
+For a frontier centre f with path length d(f) (metres, from the distance field):
+
+* **utility score**: cast ``n_beams`` beams of ``range_m`` from f on the observed map (unknown is
+  transparent, occupied stops a beam) and count the distinct unknown cells they cross;
+  divided by d(f), min-max normalised over the frontiers.
+* **prediction score**: probabilistic raycast from f on the predicted mean map: along each beam
+  the occupancy probabilities of the visited cells are summed and the beam stops at the cell
+  where that sum reaches ``stop_probability`` (0.8; SPEC's accumulating form, MapEx's
+  per-cell reset is the special case of a cell with mean >= 0.8); the ensemble variance of the
+  distinct visited cells is summed; divided by d(f), min-max normalised.
+* **MapEx score** (the MapEx baseline): the same variance sum divided by the *Euclidean*
+  distance (metres).
+
+Beams use the geometry of :mod:`mapexrl.lidar` (same stepping, same diagonal-squeeze rule, the
+image border ends a beam). Distances below one cell are clamped to one cell. Min-max
+normalisation maps a constant score vector to all ones.
+
+**Top-N**: the reachable frontiers inside the robot-centred crop are sorted by prediction score
+(descending; ties by Euclidean distance, then index); walking that order a frontier is dropped
+when a kept one lies within ``dedup_radius_m`` *and* both its normalised scores are within
+``dedup_score_tol`` of it; the first N survivors fill the slots, the rest is zero padding with a
+validity mask of False.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from .config import ScoringConfig
+from .grid import OCCUPIED, UNKNOWN
+from .lidar import _beam_offset, beam_directions, beam_steps
+
+
+@nb.njit(cache=True)
+def _raycast_scores(observed, mean, variance, centres, dr, dc, steps, stop_p, stamp,
+                    unknown_out, variance_out):
+    """Per centre: distinct unknown cells visible on ``observed`` and the variance sum over the
+    distinct cells visible by the probabilistic raycast on ``mean``."""
+    H, W = observed.shape
+    sid = stamp.max()
+    for f in range(centres.shape[0]):
+        r0 = centres[f, 0]
+        c0 = centres[f, 1]
+        # --- utility: unknown cells seen on the observed map
+        sid += 1
+        count = 0
+        stamp[r0, c0] = sid
+        if observed[r0, c0] == UNKNOWN:
+            count += 1
+        for k in range(dr.shape[0]):
+            pr = r0
+            pc = c0
+            for i in range(1, steps[k] + 1):
+                r = r0 + _beam_offset(i, dr[k])
+                c = c0 + _beam_offset(i, dc[k])
+                if r < 0 or r >= H or c < 0 or c >= W:
+                    break
+                if r != pr and c != pc and observed[pr, c] == OCCUPIED and \
+                        observed[r, pc] == OCCUPIED:
+                    break
+                if observed[r, c] == OCCUPIED:
+                    break
+                if stamp[r, c] != sid:
+                    stamp[r, c] = sid
+                    if observed[r, c] == UNKNOWN:
+                        count += 1
+                pr = r
+                pc = c
+        unknown_out[f] = count
+        # --- prediction: variance seen by the probabilistic raycast on the mean map
+        sid += 1
+        stamp[r0, c0] = sid
+        total = np.float64(variance[r0, c0])
+        n_beams = dr.shape[0] if mean[r0, c0] < stop_p else 0
+        for k in range(n_beams):
+            pr = r0
+            pc = c0
+            acc = np.float64(mean[r0, c0])
+            for i in range(1, steps[k] + 1):
+                r = r0 + _beam_offset(i, dr[k])
+                c = c0 + _beam_offset(i, dc[k])
+                if r < 0 or r >= H or c < 0 or c >= W:
+                    break
+                if r != pr and c != pc and mean[pr, c] >= stop_p and mean[r, pc] >= stop_p:
+                    break
+                if stamp[r, c] != sid:
+                    stamp[r, c] = sid
+                    total += variance[r, c]
+                acc += mean[r, c]
+                if acc >= stop_p:
+                    break
+                pr = r
+                pc = c
+        variance_out[f] = total
+    return sid
+
+
+class FrontierRaycaster:
+    """Raycasts from frontier centres; keeps its buffers for one map size."""
+
+    def __init__(self, shape: tuple[int, int], cfg: ScoringConfig = ScoringConfig(),
+                 resolution_m: float = 0.1):
+        self.shape = shape
+        self.cfg = cfg
+        self.dr, self.dc = beam_directions(cfg.n_beams)
+        self.steps = beam_steps(cfg.n_beams, cfg.range_m / resolution_m)
+        self._stamp = np.zeros(shape, dtype=np.int64)
+
+    def visible(self, observed: np.ndarray, mean: np.ndarray, variance: np.ndarray,
+                centres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(visible unknown cells int64 [K], visible variance sum float64 [K])."""
+        centres = np.ascontiguousarray(np.asarray(centres, dtype=np.int64).reshape(-1, 2))
+        unknown = np.zeros(len(centres), dtype=np.int64)
+        var = np.zeros(len(centres), dtype=np.float64)
+        if len(centres):
+            sid = _raycast_scores(observed, np.ascontiguousarray(mean, dtype=np.float32),
+                                  np.ascontiguousarray(variance, dtype=np.float32), centres,
+                                  self.dr, self.dc, self.steps, self.cfg.stop_probability,
+                                  self._stamp, unknown, var)
+            if sid > 2 ** 62:
+                self._stamp[:] = 0
+        return unknown, var
+
+
+def min_max(x: np.ndarray) -> np.ndarray:
+    """(x - min) / (max - min); a constant (or one-element) vector maps to ones."""
+    x = np.asarray(x, dtype=np.float64)
+    if len(x) == 0:
+        return x.copy()
+    lo, hi = x.min(), x.max()
+    if hi - lo <= 0:
+        return np.ones_like(x)
+    return (x - lo) / (hi - lo)
+
+
+@dataclass(frozen=True)
+class TopN:
+    """The N frontier slots of one decision.
+
+    Attributes:
+        index: int64 [N] index into the decision's frontiers, -1 in padded slots.
+        valid: bool [N].
+    """
+
+    index: np.ndarray
+    valid: np.ndarray
+
+
+def select_top_n(prediction: np.ndarray, utility: np.ndarray, centres: np.ndarray,
+                 euclidean_m: np.ndarray, candidate: np.ndarray, resolution_m: float,
+                 cfg: ScoringConfig = ScoringConfig()) -> TopN:
+    """Top-N selection with de-duplication (module docstring)."""
+    idx = np.flatnonzero(candidate)
+    order = idx[np.lexsort((idx, euclidean_m[idx], -prediction[idx]))]
+    kept: list[int] = []
+    radius_cells = cfg.dedup_radius_m / resolution_m
+    for i in order:
+        dup = False
+        for j in kept:
+            if (math.dist(centres[i], centres[j]) <= radius_cells
+                    and abs(prediction[i] - prediction[j]) < cfg.dedup_score_tol
+                    and abs(utility[i] - utility[j]) < cfg.dedup_score_tol):
+                dup = True
+                break
+        if not dup:
+            kept.append(int(i))
+            if len(kept) == cfg.top_n:
+                break
+    index = np.full(cfg.top_n, -1, dtype=np.int64)
+    index[:len(kept)] = kept
+    return TopN(index=index, valid=index >= 0)
