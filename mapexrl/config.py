@@ -59,6 +59,10 @@ class PlanningConfig:
     """One simulator step advances up to this many path cells (0.6 m)."""
     goal_tolerance_m: float = 1.0
     """A goal counts as reached within this Euclidean distance (m)."""
+    detour_factor: float = 2.0
+    detour_slack_cells: float = 50.0
+    """A drive is abandoned (goal unreachable) when replanning around newly seen walls would
+    make it longer than detour_factor x its first path + detour_slack_cells (cells)."""
 
 
 @dataclass(frozen=True)

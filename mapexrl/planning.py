@@ -18,7 +18,6 @@ minimum-cost path.
 """
 from __future__ import annotations
 
-import heapq
 import math
 from dataclasses import dataclass
 
@@ -197,63 +196,110 @@ def _distance_field(cost, W, s, dist, length, parent):
 
 
 @nb.njit(cache=True)
-def _astar(cost, r0, c0, r1, c1):
-    """A* with the octile heuristic on the same weights; returns (cost, flat path or empty)."""
-    H, W = cost.shape
-    n = H * W
-    g = np.full(n, UNREACHABLE, dtype=np.int64)
-    parent = np.full(n, -1, dtype=np.int64)
-    closed = np.zeros(n, dtype=np.bool_)
-    s = r0 * W + c0
-    t = r1 * W + c1
+def _astar(cost, W, s, t, g, parent):
+    """A* on the framed flat cost map (see :func:`_distance_field`) with the octile heuristic
+    h = 5 * (max - min) + 7 * min of |drow|, |dcol| (consistent for weights >= 5 / 7).
+
+    With integer weights and a consistent heuristic f never decreases along the pops, so a
+    ring of 7 * max cost + 8 buckets is an exact priority queue. Returns the cost of the path
+    (:data:`UNREACHABLE` if none); ``parent`` then holds it.
+    """
+    n = cost.shape[0]
+    wmax = 0
+    for i in range(n):
+        if cost[i] > wmax:
+            wmax = cost[i]
+    nb_buckets = 7 * wmax + 8
+    head = np.full(nb_buckets, -1, dtype=np.int32)
+    cap = 8 * n + 1
+    pool_node = np.empty(cap, dtype=np.int32)
+    pool_next = np.empty(cap, dtype=np.int32)
+    g[:] = UNREACHABLE32
+    tr = t // W
+    tc = t - tr * W
+    sr = s // W
+    sc = s - sr * W
+    dr0 = abs(tr - sr)
+    dc0 = abs(tc - sc)
+    f0 = 5 * (max(dr0, dc0) - min(dr0, dc0)) + 7 * min(dr0, dc0)
     g[s] = 0
-    dr0 = abs(r1 - r0)
-    dc0 = abs(c1 - c0)
-    h0 = 5 * (max(dr0, dc0) - min(dr0, dc0)) + 7 * min(dr0, dc0)
-    heap = [(h0, 0, s)]
-    found = False
-    while len(heap) > 0:
-        f, tie, u = heapq.heappop(heap)
-        if closed[u]:
+    parent[s] = -1
+    pool_node[0] = s
+    pool_next[0] = -1
+    b = f0 % nb_buckets
+    head[b] = 0
+    used = 1
+    pending = 1
+    cur = f0
+    offs = _DR * W + _DC
+    while pending > 0:
+        e = head[b]
+        if e == -1:
+            cur += 1
+            b += 1
+            if b == nb_buckets:
+                b = 0
             continue
-        if u == t:
-            found = True
-            break
-        closed[u] = True
-        r = u // W
-        c = u % W
+        head[b] = pool_next[e]
+        pending -= 1
+        u = pool_node[e]
         gu = g[u]
+        ur = u // W
+        uc = u - ur * W
+        dr = abs(tr - ur)
+        dc = abs(tc - uc)
+        if gu + 5 * (max(dr, dc) - min(dr, dc)) + 7 * min(dr, dc) != cur:
+            continue  # stale entry
+        if u == t:
+            return gu
         for k in range(8):
-            w = _edge(cost, r, c, k, H, W)
-            if w == 0:
+            v = u + offs[k]
+            cv = cost[v]
+            if cv == 0:
                 continue
-            rr = r + _DR[k]
-            cc = c + _DC[k]
-            v = rr * W + cc
-            if closed[v]:
-                continue
+            if k < 4:
+                w = cv * STRAIGHT_WEIGHT
+            else:
+                if cost[u + _DC[k]] == 0 or cost[u + _DR[k] * W] == 0:
+                    continue
+                w = cv * DIAGONAL_WEIGHT
             nd = gu + w
             if nd < g[v]:
                 g[v] = nd
                 parent[v] = u
-                dr = abs(r1 - rr)
-                dc = abs(c1 - cc)
-                h = 5 * (max(dr, dc) - min(dr, dc)) + 7 * min(dr, dc)
-                # ties on f go to the deeper node (larger g), which shortens the search
-                heapq.heappush(heap, (nd + h, -nd, v))
-    if not found:
-        return UNREACHABLE, np.empty(0, dtype=np.int64)
-    m = 1
-    v = t
-    while v != s:
-        v = parent[v]
-        m += 1
-    path = np.empty(m, dtype=np.int64)
-    v = t
-    for i in range(m - 1, -1, -1):
-        path[i] = v
-        v = parent[v]
-    return g[t], path
+                vr = ur + _DR[k]
+                vc = uc + _DC[k]
+                dr = abs(tr - vr)
+                dc = abs(tc - vc)
+                f = nd + 5 * (max(dr, dc) - min(dr, dc)) + 7 * min(dr, dc)
+                bb = b + (f - cur)
+                if bb >= nb_buckets:
+                    bb -= nb_buckets
+                pool_node[used] = v
+                pool_next[used] = head[bb]
+                head[bb] = used
+                used += 1
+                pending += 1
+    return UNREACHABLE
+
+
+def _frame(cost: np.ndarray, start: tuple[int, int]) -> np.ndarray:
+    """The cost map inside a one-cell frame of impassable cells, start cell made passable."""
+    H, W = cost.shape
+    framed = np.zeros((H + 2, W + 2), dtype=np.int32)
+    framed[1:-1, 1:-1] = cost
+    r, c = start
+    framed[r + 1, c + 1] = max(int(framed[r + 1, c + 1]), 1)  # the start is always expanded
+    return framed
+
+
+def _unframe_path(parent: np.ndarray, Wp: int, start_flat: int, goal_flat: int) -> np.ndarray:
+    flat = [goal_flat]
+    while flat[-1] != start_flat:
+        flat.append(int(parent[flat[-1]]))
+    flat.reverse()
+    idx = np.array(flat, dtype=np.int64)
+    return np.stack([idx // Wp - 1, idx % Wp - 1], axis=1)
 
 
 def cost_map(observed: np.ndarray, cfg: PlanningConfig = PlanningConfig()) -> np.ndarray:
@@ -299,24 +345,16 @@ class DistanceField:
         if self.cost[r, c] == UNREACHABLE:
             return None
         Wp = self.parent.shape[1]
-        parent = self.parent.reshape(-1)
-        flat = [(r + 1) * Wp + c + 1]
-        start = (self.start[0] + 1) * Wp + self.start[1] + 1
-        while flat[-1] != start:
-            flat.append(int(parent[flat[-1]]))
-        flat.reverse()
-        idx = np.array(flat, dtype=np.int64)
-        return np.stack([idx // Wp - 1, idx % Wp - 1], axis=1)
+        return _unframe_path(self.parent.reshape(-1), Wp, (self.start[0] + 1) * Wp + self.start[1] + 1,
+                             (r + 1) * Wp + c + 1)
 
 
 def distance_field(cost: np.ndarray, start) -> DistanceField:
     """One Dijkstra pass from ``start`` over the cost map: cost, length and path to every cell."""
     r, c = check_cell(cost.shape, start, "start")
     H, W = cost.shape
-    framed = np.zeros((H + 2, W + 2), dtype=np.int32)
-    framed[1:-1, 1:-1] = cost
+    framed = _frame(cost, (r, c))
     s = (r + 1) * (W + 2) + c + 1
-    framed.flat[s] = max(int(framed.flat[s]), 1)  # the start is always expanded
     n = framed.size
     dist = np.empty(n, dtype=np.int32)
     length = np.empty(n, dtype=np.float64)
@@ -344,11 +382,16 @@ def astar(cost: np.ndarray, start, goal) -> Path | None:
     r1, c1 = check_cell(cost.shape, goal, "goal")
     if cost[r1, c1] == 0 and (r1, c1) != (r0, c0):
         return None
-    g, flat = _astar(np.ascontiguousarray(cost, dtype=np.int32), r0, c0, r1, c1)
-    if len(flat) == 0:
+    framed = _frame(cost, (r0, c0))
+    Wp = cost.shape[1] + 2
+    s, t = (r0 + 1) * Wp + c0 + 1, (r1 + 1) * Wp + c1 + 1
+    g = np.empty(framed.size, dtype=np.int32)
+    parent = np.empty(framed.size, dtype=np.int32)
+    total = _astar(framed.reshape(-1), Wp, s, t, g, parent)
+    if total == UNREACHABLE:
         return None
-    cells = np.stack(np.unravel_index(flat, cost.shape), axis=1)
-    return Path(cells=cells, cost=int(g), length_cells=path_length(cells))
+    cells = _unframe_path(parent, Wp, s, t)
+    return Path(cells=cells, cost=int(total), length_cells=path_length(cells))
 
 
 def path_length(cells: np.ndarray) -> float:
@@ -379,3 +422,92 @@ def follow_path(path: np.ndarray, index: int, ground_truth: np.ndarray,
             return i, True
         i += 1
     return i, False
+
+
+@nb.njit(cache=True)
+def _reachable(cost, r0, c0, out):
+    """Flood fill of passable cells 4-connected to the start (the start always included).
+
+    With no corner cutting, a diagonal move needs both cells it cuts past passable, so the cells
+    8-reachable under the motion model are exactly this 4-connected set.
+    """
+    H, W = cost.shape
+    out[:, :] = False
+    queue = np.empty(H * W, dtype=np.int64)
+    out[r0, c0] = True
+    queue[0] = r0 * W + c0
+    head = 0
+    tail = 1
+    while head < tail:
+        u = queue[head]
+        head += 1
+        r = u // W
+        c = u - r * W
+        for k in range(4):
+            rr = r + _DR[k]
+            cc = c + _DC[k]
+            if rr < 0 or rr >= H or cc < 0 or cc >= W:
+                continue
+            if cost[rr, cc] != 0 and not out[rr, cc]:
+                out[rr, cc] = True
+                queue[tail] = rr * W + cc
+                tail += 1
+    return tail
+
+
+def reachable_mask(cost: np.ndarray, start) -> np.ndarray:
+    """bool [H, W]: cells the robot can reach from ``start`` on the cost map (one flood fill,
+    the same set as the finite cells of :func:`distance_field`)."""
+    r, c = check_cell(cost.shape, start, "start")
+    out = np.empty(cost.shape, dtype=np.bool_)
+    _reachable(np.ascontiguousarray(cost, dtype=np.int32), r, c, out)
+    return out
+
+
+@nb.njit(cache=True)
+def _approach_cells(reach, centres, radius, out):
+    H, W = reach.shape
+    r2max = radius * radius
+    for f in range(centres.shape[0]):
+        r0 = centres[f, 0]
+        c0 = centres[f, 1]
+        out[f, 0] = -1
+        out[f, 1] = -1
+        if reach[r0, c0]:
+            out[f, 0] = r0
+            out[f, 1] = c0
+            continue
+        best = r2max + 1
+        for r in range(max(r0 - radius, 0), min(r0 + radius, H - 1) + 1):
+            for c in range(max(c0 - radius, 0), min(c0 + radius, W - 1) + 1):
+                d2 = (r - r0) ** 2 + (c - c0) ** 2
+                if d2 < best and reach[r, c]:
+                    best = d2
+                    out[f, 0] = r
+                    out[f, 1] = c
+
+
+def approach_cells(reach: np.ndarray, centres: np.ndarray, radius_cells: int) -> np.ndarray:
+    """Per goal cell the cell the robot drives to: the goal itself when reachable, else the
+    reachable cell nearest to it (Euclidean, first in raster order) within ``radius_cells``;
+    ``[-1, -1]`` when there is none. int64 [K, 2]."""
+    centres = np.ascontiguousarray(np.asarray(centres, dtype=np.int64).reshape(-1, 2))
+    out = np.empty_like(centres)
+    if len(centres):
+        _approach_cells(reach, centres, int(radius_cells), out)
+    return out
+
+
+def path_blocked(path: np.ndarray, observed: np.ndarray, inflation_cells: int = 1) -> bool:
+    """True when an observed wall now lies within the inflation of any cell of ``path``."""
+    if len(path) == 0:
+        return False
+    H, W = observed.shape
+    k = inflation_cells
+    for dr in range(-k, k + 1):
+        rr = np.clip(path[:, 0] + dr, 0, H - 1)
+        for dc in range(-k, k + 1):
+            cc = np.clip(path[:, 1] + dc, 0, W - 1)
+            if (observed[rr, cc] == OCCUPIED).any():
+                return True
+    return False

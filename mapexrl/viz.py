@@ -92,3 +92,24 @@ def draw_gallery(real: Sequence[Map], generated: Sequence[Map], path: str | Path
                 m = group[i]
                 items.append((m, f"{name}: {m.map_id}, {m.size_m[0]:.0f} x {m.size_m[1]:.0f} m"))
     return save(_grid_figure(items, ncols=2 if real and generated else 1), path)
+
+
+def draw_episode(ax, observed: np.ndarray, trajectory=None, frontiers=None, goals=None,
+                 title: str | None = None, resolution_m: float = 0.1) -> None:
+    """Observed map with the robot's path (blue), frontier centres (orange) and goals (red x)."""
+    h, w = observed.shape[0] * resolution_m, observed.shape[1] * resolution_m
+    ax.imshow(observed_image(observed), extent=(0, w, h, 0), interpolation="nearest")
+    if trajectory is not None and len(trajectory):
+        t = (np.asarray(trajectory, dtype=float) + 0.5) * resolution_m
+        ax.plot(t[:, 1], t[:, 0], color="tab:blue", lw=1.2)
+        ax.plot(t[0, 1], t[0, 0], "o", color="red", ms=5)
+    if frontiers is not None and len(frontiers):
+        f = (np.asarray(frontiers, dtype=float) + 0.5) * resolution_m
+        ax.plot(f[:, 1], f[:, 0], "o", color="orange", ms=4, mec="k", mew=0.4)
+    if goals is not None and len(goals):
+        g = (np.asarray(goals, dtype=float) + 0.5) * resolution_m
+        ax.plot(g[:, 1], g[:, 0], "x", color="red", ms=4)
+    if title:
+        ax.set_title(title, fontsize=9)
+    ax.set_xticks([])
+    ax.set_yticks([])

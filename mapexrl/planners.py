@@ -1,0 +1,87 @@
+"""Frontier planners behind one interface (the RL policies implement it too).
+
+A planner looks at a :class:`~mapexrl.simulator.Decision` and returns the index of the frontier
+to visit. :func:`run_episode` is the one loop every method shares.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+from .simulator import Decision, Simulator
+
+
+class Planner(ABC):
+    """Picks a candidate frontier at each decision."""
+
+    #: name used on the command line and in result tables
+    name: str = "planner"
+    #: whether the planner reads the predicted map (informational; the IoU always uses it)
+    uses_prediction: bool = False
+
+    def reset(self, seed: int | None = None) -> None:
+        """Called at the start of every episode with the episode's seed."""
+
+    @abstractmethod
+    def choose(self, decision: Decision) -> int:
+        """Index (into ``decision.frontiers``) of a frontier with ``decision.candidate`` True."""
+
+
+class NearestFrontier(Planner):
+    """The candidate frontier nearest to the robot by Euclidean distance (Yamauchi 1997)."""
+
+    name = "nearest"
+
+    def choose(self, decision: Decision) -> int:
+        d = np.where(decision.candidate, decision.euclidean_m, np.inf)
+        return int(np.argmin(d))
+
+
+class RandomFrontier(Planner):
+    """A uniformly random one of the top-N slots (seeded per episode)."""
+
+    name = "random"
+
+    def __init__(self, seed: int = 0):
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self, seed: int | None = None) -> None:
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+
+    def choose(self, decision: Decision) -> int:
+        slots = decision.top_n.index[decision.top_n.valid]
+        return int(slots[self.rng.integers(len(slots))])
+
+
+class MapExPlanner(Planner):
+    """MapEx (Ho et al. 2024): the candidate maximising the variance seen by a probabilistic
+    raycast on the predicted map, divided by the Euclidean distance."""
+
+    name = "mapex"
+    uses_prediction = True
+
+    def choose(self, decision: Decision) -> int:
+        return int(np.argmax(decision.mapex_score))
+
+
+def run_episode(sim: Simulator, planner: Planner, start, seed: int | None = None) -> dict:
+    """Run one episode from ``start``; returns the simulator's summary."""
+    sim.reset(start)
+    planner.reset(seed)
+    while True:
+        decision = sim.decide()
+        if decision is None:
+            break
+        k = planner.choose(decision)
+        sim.drive(decision, k)
+    return sim.summary()
+
+
+#: planners by name; the trained policies register here too (mapexrl.policies)
+PLANNERS: dict[str, type[Planner]] = {
+    NearestFrontier.name: NearestFrontier,
+    RandomFrontier.name: RandomFrontier,
+    MapExPlanner.name: MapExPlanner,
+}
