@@ -311,6 +311,52 @@ class Simulator:
                 path = p.cells
                 idx = 0
 
+    def move(self, dr: int, dc: int) -> tuple[bool, int]:
+        """One motion-primitive step: walk the straight segment to ``pose + (dr, dc)`` cell by cell
+        (major-axis stepping as the LiDAR beams), stopping before a wall, a diagonal squeeze or
+        the image border; then scan. Costs one budget unit. Returns (collided, newly seen cells).
+        """
+        gt = self.map.ground_truth
+        H, W = gt.shape
+        n = max(abs(dr), abs(dc))
+        r0, c0 = self.pose
+        pr, pc = r0, c0
+        collided = False
+        for i in range(1, n + 1):
+            r = r0 + int(np.floor(i * dr / n + 0.5))
+            c = c0 + int(np.floor(i * dc / n + 0.5))
+            if not (0 <= r < H and 0 <= c < W) or gt[r, c] or (
+                    r != pr and c != pc and gt[pr, c] and gt[r, pc]):
+                collided = True
+                break
+            self.distance_m += (np.sqrt(2.0) if (r != pr and c != pc) else 1.0) * self.map.resolution_m
+            pr, pc = r, c
+        self.pose = (pr, pc)
+        self.remaining_budget -= 1
+        self.steps += 1
+        new = self.lidar.scan(gt, self.observed, self.pose).n_new
+        self.log.trajectory.append(self.pose)
+        return collided, new
+
+    def check_termination(self) -> bool:
+        """Evaluate the IoU and the frontiers now (the motion-primitive loop has no decisions);
+        ends the episode when a termination condition holds. Returns ``self.done``."""
+        if self.done:
+            return True
+        mean, _ = self.predict()
+        iou = self.evaluate_iou(mean)
+        if self.remaining_budget <= 0:
+            self._end(END_BUDGET, iou)
+        elif iou >= self.cfg.episode.iou_stop:
+            self._end(END_IOU, iou)
+        else:
+            f = find_frontiers(self.observed, self.cfg.frontiers)
+            reach = reachable_mask(cost_map(self.observed, self.cfg.planning), self.pose)
+            tol = int(np.floor(self.cfg.planning.goal_tolerance_m / self.map.resolution_m))
+            if not (approach_cells(reach, f.centres, tol)[:, 0] >= 0).any():
+                self._end(END_NO_FRONTIER, iou)
+        return self.done
+
     # --- results ---------------------------------------------------------------------------
     def finish(self) -> None:
         """End the episode now if it has not ended (e.g. a planner gave up)."""

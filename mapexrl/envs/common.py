@@ -1,0 +1,82 @@
+"""What both environments share: the map pool, predictor construction, start draws, render."""
+from __future__ import annotations
+
+from typing import Callable, Sequence, Union
+
+import numpy as np
+
+from ..config import Config
+from ..maps import Map, start_candidates
+from ..predictors import ObservedOnlyPredictor, Predictor
+from ..sources import maps_for
+
+#: a predictor, or a factory building one for a map (e.g. a test double from its ground truth)
+PredictorSpec = Union[Predictor, Callable[[Map], Predictor], None]
+
+
+def resolve_maps(maps: Union[str, Sequence[Union[str, Map]]], data_dir=None) -> list[Map]:
+    """A split name (KTH, or generated stand-ins when KTH is absent), or a list of ids / Maps."""
+    if isinstance(maps, str):
+        return maps_for(maps, data_dir).maps
+    from ..maps import load_map
+    return [m if isinstance(m, Map) else load_map(m, data_dir) for m in maps]
+
+
+def make_predictor(spec: PredictorSpec, m: Map) -> Predictor:
+    if spec is None:
+        return ObservedOnlyPredictor()
+    if isinstance(spec, Predictor):
+        return spec
+    return spec(m)
+
+
+class StartSampler:
+    """Draws starts uniformly from each map's start candidates (cached per map)."""
+
+    def __init__(self, cfg: Config):
+        self.cfg = cfg
+        self._cells: dict[str, np.ndarray] = {}
+
+    def draw(self, m: Map, rng: np.random.Generator) -> tuple[int, int]:
+        cells = self._cells.get(m.map_id)
+        if cells is None:
+            cells = np.argwhere(start_candidates(m, self.cfg.starts))
+            self._cells[m.map_id] = cells
+        r, c = cells[rng.integers(len(cells))]
+        return int(r), int(c)
+
+
+def render_panels(observed: np.ndarray, mean: np.ndarray | None, trajectory, frontiers,
+                  resolution_m: float, title: str = "") -> np.ndarray:
+    """RGB uint8 image: observed map (left) and predicted mean (right, when given), with the
+    path (blue), the robot (red) and the frontier centres (orange dots)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..viz import draw_episode
+
+    n = 2 if mean is not None else 1
+    h, w = observed.shape
+    fig, axes = plt.subplots(1, n, figsize=(min(6 * n, 12), max(2.5, 6 * n * h / w / n) + 0.5),
+                             squeeze=False)
+    draw_episode(axes[0, 0], observed, trajectory, frontiers, title="observed " + title,
+                 resolution_m=resolution_m)
+    if mean is not None:
+        ax = axes[0, 1]
+        ax.imshow(1.0 - mean, cmap="gray", vmin=0, vmax=1,
+                  extent=(0, w * resolution_m, h * resolution_m, 0), interpolation="nearest")
+        t = (np.asarray(trajectory, float) + 0.5) * resolution_m
+        ax.plot(t[:, 1], t[:, 0], color="tab:blue", lw=1.0)
+        if len(frontiers):
+            f = (np.asarray(frontiers, float) + 0.5) * resolution_m
+            ax.plot(f[:, 1], f[:, 0], "o", color="orange", ms=4, mec="k", mew=0.4)
+        ax.set_title("predicted mean", fontsize=9)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.tight_layout()
+    fig.canvas.draw()
+    img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    plt.close(fig)
+    return img

@@ -1,0 +1,108 @@
+"""The motion-primitive environment of the RL Motion Primitive baseline (Zwecher et al. 2022 style)."""
+from __future__ import annotations
+
+from typing import Any, Sequence, Union
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from ..config import Config
+from ..maps import Map
+from ..observation import IMAGE_SIZE, robot_image
+from ..simulator import Simulator
+from .common import PredictorSpec, StartSampler, make_predictor, render_panels, resolve_maps
+
+#: 8 compass moves (drow, dcol) in cells: N, NE, E, SE, S, SW, W, NW. Straight moves are 6 cells
+#: (0.6 m); diagonal ones 4 + 4 cells (0.57 m), the grid move closest to 0.6 m.
+MOVES = np.array([(-6, 0), (-4, 4), (0, 6), (4, 4), (6, 0), (4, -4), (0, -6), (-4, -4)])
+
+#: reward per newly observed cell (a cell is 0.01 m^2: 1 per 10 m^2 seen)
+NEW_CELL_REWARD = 0.01 / 10
+#: penalty when a move runs into a wall (the robot stops before it)
+COLLISION_PENALTY = 2.0
+#: the IoU and "no reachable frontier" are checked every this many steps, and at the end
+CHECK_EVERY = 10
+
+
+class MotionPrimitiveEnv(gym.Env):
+    """Exploration by compass moves, the action space of most RL exploration work.
+
+    | | |
+    |---|---|
+    | observation | ``Dict(map=Box(0, 255, (1, 128, 128), uint8), budget=Box(0, 1, (1,)))``: the robot-centred observed map (same image as MapExRL's No-Pred) and B_r / B |
+    | action | ``Discrete(8)``: N, NE, E, SE, S, SW, W, NW (:data:`MOVES`) |
+    | reward | ``NEW_CELL_REWARD`` x newly observed cells - ``COLLISION_PENALTY`` on a move into a wall |
+    | termination | budget spent (one move = one unit), predicted IoU >= 0.95 or no reachable frontier (checked every ``CHECK_EVERY`` steps) |
+    | truncation | never |
+    | ids | ``mapexrl/MotionPrimitive-v0`` |
+
+    Table II scores this method like every other: the paper's reward from the final IoU and B_r
+    (``info["episode_summary"]``), not the shaping reward above. Arguments as
+    :class:`~mapexrl.envs.frontier.FrontierExplorationEnv`.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 8}
+
+    def __init__(self, maps: Union[str, Sequence[Union[str, Map]]] = "train",
+                 predictor: PredictorSpec = None, cfg: Config = Config(), data_dir=None,
+                 render_mode: str | None = None):
+        self.cfg = cfg
+        self.maps = resolve_maps(maps, data_dir)
+        self._by_id = {m.map_id: m for m in self.maps}
+        self.predictor_spec = predictor
+        self.render_mode = render_mode
+        self.observation_space = spaces.Dict({
+            "map": spaces.Box(0, 255, (1, IMAGE_SIZE, IMAGE_SIZE), dtype=np.uint8),
+            "budget": spaces.Box(0.0, 1.0, (1,), dtype=np.float32),
+        })
+        self.action_space = spaces.Discrete(len(MOVES))
+        self._starts = StartSampler(cfg)
+        self._sims: dict[str, Simulator] = {}
+        self.sim: Simulator | None = None
+
+    def _observe(self) -> dict:
+        sim = self.sim
+        return {"map": robot_image(sim.observed, sim.pose),
+                "budget": np.float32([sim.remaining_budget / self.cfg.episode.budget_steps])}
+
+    def _info(self, collided: bool = False) -> dict:
+        sim = self.sim
+        info = {"map": sim.map.map_id, "pose": sim.pose, "remaining_budget": sim.remaining_budget,
+                "steps": sim.steps, "collided": collided}
+        if sim.done:
+            info["episode_summary"] = sim.summary()
+        return info
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        m = options.get("map")
+        if m is None:
+            m = self.maps[self.np_random.integers(len(self.maps))]
+        elif not isinstance(m, Map):
+            m = self._by_id.get(m) or resolve_maps([m])[0]
+        start = options.get("start") or self._starts.draw(m, self.np_random)
+        sim = self._sims.get(m.map_id)
+        if sim is None:
+            sim = self._sims[m.map_id] = Simulator(m, make_predictor(self.predictor_spec, m),
+                                                   self.cfg)
+        self.sim = sim
+        sim.reset(start)
+        return self._observe(), self._info()
+
+    def step(self, action):
+        if self.sim is None or self.sim.done:
+            raise RuntimeError("call reset() before step(), and again after the episode ends")
+        dr, dc = MOVES[int(action)]
+        collided, new = self.sim.move(int(dr), int(dc))
+        reward = NEW_CELL_REWARD * new - (COLLISION_PENALTY if collided else 0.0)
+        if self.sim.remaining_budget <= 0 or self.sim.steps % CHECK_EVERY == 0:
+            self.sim.check_termination()
+        return self._observe(), float(reward), self.sim.done, False, self._info(collided)
+
+    def render(self):
+        if self.render_mode != "rgb_array" or self.sim is None:
+            return None
+        return render_panels(self.sim.observed, None, self.sim.log.trajectory, np.zeros((0, 2)),
+                             self.sim.map.resolution_m, self.sim.map.map_id)
