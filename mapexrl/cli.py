@@ -4,6 +4,7 @@ Commands:
     maps        list the maps found in the data folder and the fixed split
     draw        draw maps to PNG
     generate    write generated floor plans in MapEx format
+    evaluate    run (method, map, start) episodes in parallel and build Table II
 """
 from __future__ import annotations
 
@@ -13,6 +14,11 @@ from pathlib import Path
 
 from . import maps
 from .config import REPO_ROOT, resolve_data_dir
+
+
+def evaluation_seed() -> int:
+    from .evaluation import STARTS_SEED
+    return STARTS_SEED
 
 
 def _cmd_maps(args) -> int:
@@ -46,7 +52,58 @@ def _cmd_generate(args) -> int:
     return 0
 
 
+def _select_maps(spec: str, data_dir):
+    """Split names ("train", "test", "all"), "*" (every map in the folder), or comma-separated ids."""
+    from .sources import maps_for
+    if spec in ("train", "test", "all"):
+        ms = maps_for(spec, data_dir)
+        return ms.maps, ms.kth
+    if spec == "*":
+        return maps.load_maps("*", data_dir), True
+    return maps.load_maps([s.strip() for s in spec.split(",") if s.strip()], data_dir), True
+
+
+def _cmd_evaluate(args) -> int:
+    import time as _time
+
+    from . import evaluation, tables
+    from .planners import PLANNERS
+    from .predictors import PREDICTORS
+
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    unknown = [m for m in methods if m not in PLANNERS and ":" not in m]
+    if unknown:
+        raise ValueError(f"unknown method(s) {', '.join(unknown)}; known: {', '.join(sorted(PLANNERS))}")
+    if args.predictor not in PREDICTORS:
+        raise ValueError(f"unknown predictor {args.predictor!r}; known: {', '.join(sorted(PREDICTORS))}")
+    ms, kth = _select_maps(args.maps, args.data)
+    starts = evaluation.load_eval_starts(ms, n=args.starts, seed=args.seed)
+    out = Path(args.out or REPO_ROOT / "results" / "evaluation" / args.predictor)
+    spec = evaluation.RunSpec(out_dir=str(out), predictor=args.predictor,
+                              data_dir=str(args.data) if args.data else None,
+                              code_version=evaluation.code_version(), kth=kth)
+    episodes = evaluation.episodes_for(methods, starts, seed=args.seed)
+    t = _time.perf_counter()
+    df = evaluation.evaluate(episodes, spec, n_jobs=args.jobs, backend=args.backend)
+    wall = _time.perf_counter() - t
+    df = df[df["method"].isin(methods) & df["map"].isin([m.map_id for m in ms])]
+    title = (f"{len(df)} episodes, predictor '{args.predictor}', "
+             f"{'KTH maps' if kth else 'GENERATED maps (no KTH data)'}")
+    paths = tables.write_table2(df, out, title)
+    (out / "command.txt").write_text(
+        "python -m mapexrl " + " ".join(sys.argv[1:] if argv_cache is None else argv_cache)
+        + f"\nwall time of this invocation: {wall:.1f} s\ncode version: {spec.code_version}\n")
+    print(paths["md"].read_text())
+    print(f"wall time {wall:.1f} s; results in {out}")
+    return 0
+
+
+argv_cache = None
+
+
 def main(argv=None) -> int:
+    global argv_cache
+    argv_cache = argv
     ap = argparse.ArgumentParser(prog="python -m mapexrl", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
@@ -63,6 +120,22 @@ def main(argv=None) -> int:
     p.add_argument("-n", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(fn=_cmd_generate)
+    p = sub.add_parser("evaluate", help="run episodes and build Table II")
+    p.add_argument("--methods", default="nearest,random",
+                   help="comma-separated method names (nearest, random, mapex, ...)")
+    p.add_argument("--maps", default="test", help="train, test, all, * or comma-separated ids")
+    p.add_argument("--data", help="folder of maps in MapEx format (a user's own buildings)")
+    p.add_argument("--predictor", default="observed",
+                   help="predictor used by the planners and for the IoU (observed, test_double, ...)")
+    p.add_argument("--starts", type=int, default=15,
+                   help="starts per map (the fixed file where it lists the map, else drawn)")
+    p.add_argument("--seed", type=int, default=evaluation_seed(),
+                   help="seed of drawn starts and of the episodes")
+    p.add_argument("--out", help="output folder (default results/evaluation/<predictor>)")
+    p.add_argument("--jobs", type=int, default=-1, help="worker processes (-1 = all cores)")
+    p.add_argument("--backend", default="loky", choices=("loky", "ray"),
+                   help="joblib backend; 'ray' runs the jobs on a Ray cluster")
+    p.set_defaults(fn=_cmd_evaluate)
     args = ap.parse_args(argv)
     try:
         return args.fn(args)

@@ -85,3 +85,23 @@ PLANNERS: dict[str, type[Planner]] = {
     RandomFrontier.name: RandomFrontier,
     MapExPlanner.name: MapExPlanner,
 }
+
+
+def make_planner(name: str) -> Planner:
+    """The planner registered as ``name``, or ``"package.module:ClassName"`` for a planner of
+    your own (a :class:`Planner` subclass constructible without arguments)."""
+    if ":" in name:
+        import importlib
+        module, _, attr = name.partition(":")
+        try:
+            cls = getattr(importlib.import_module(module), attr)
+        except (ImportError, AttributeError) as exc:
+            raise ValueError(f"cannot load planner {name!r}: {exc}") from None
+        if not (isinstance(cls, type) and issubclass(cls, Planner)):
+            raise ValueError(f"{name!r} is not a mapexrl.planners.Planner subclass")
+        return cls()
+    try:
+        return PLANNERS[name]()
+    except KeyError:
+        raise ValueError(f"unknown method {name!r}; known: {', '.join(sorted(PLANNERS))} "
+                         f"(or package.module:ClassName)") from None

@@ -78,3 +78,33 @@ class FixedPredictor(Predictor):
     def oracle(cls, ground_truth: np.ndarray, variance: float = 0.25) -> "FixedPredictor":
         """Mean = the ground-truth walls; a constant variance on unknown cells."""
         return cls(ground_truth.astype(np.float32), variance)
+
+
+def fixed_test_double(m, seed: int = 0, max_variance: float = 0.25) -> FixedPredictor:
+    """A deterministic, informative test double for a map: predicts no walls (mean 0) and a
+    smooth seeded variance field over the building (up to ``max_variance``), so that
+    uncertainty-driven planners have something to follow while only our own code is timed."""
+    from scipy import ndimage
+
+    rng = np.random.default_rng(seed)
+    noise = ndimage.gaussian_filter(rng.random(m.shape), sigma=30)
+    noise = (noise - noise.min()) / max(np.ptp(noise), 1e-12)
+    var = (noise * max_variance * m.building_mask).astype(np.float32)
+    return FixedPredictor(np.zeros(m.shape, np.float32), var)
+
+
+#: predictor factories by name: ``name -> (map -> Predictor)``; the ensemble registers here too
+PREDICTORS = {
+    "observed": lambda m: ObservedOnlyPredictor(),
+    "test_double": lambda m: fixed_test_double(m),
+    "oracle": lambda m: FixedPredictor.oracle(m.ground_truth),
+}
+
+
+def make_predictor(name: str, m) -> Predictor:
+    """Build the predictor registered as ``name`` for map ``m``."""
+    try:
+        factory = PREDICTORS[name]
+    except KeyError:
+        raise ValueError(f"unknown predictor {name!r}; known: {', '.join(sorted(PREDICTORS))}") from None
+    return factory(m)

@@ -157,3 +157,55 @@ def iou(predicted_occupied, observed, ground_truth, valid_space, size=5):
     FP = int(np.sum(P_m & P_c & ~G_d))
     FN = int(np.sum(~P_d & G))
     return TP / (TP + FP + FN) if TP + FP + FN else 1.0, TP, FP, FN
+
+
+def _beam_cells(shape, r0, c0, dr, dc, steps):
+    """Cells of each beam in order (without the origin), stopping at the image border."""
+    H, W = shape
+    for k in range(len(dr)):
+        cells = []
+        for i in range(1, int(steps[k]) + 1):
+            r = r0 + math.floor(i * dr[k] + 0.5)
+            c = c0 + math.floor(i * dc[k] + 0.5)
+            if not (0 <= r < H and 0 <= c < W):
+                break
+            cells.append((r, c))
+        yield cells
+
+
+def visible_unknown(observed, centre, dr, dc, steps):
+    """Reference of the utility raycast: distinct unknown cells seen from ``centre``."""
+    r0, c0 = int(centre[0]), int(centre[1])
+    occ = observed == OCCUPIED
+    seen = {(r0, c0)}
+    for cells in _beam_cells(observed.shape, r0, c0, dr, dc, steps):
+        prev = (r0, c0)
+        for r, c in cells:
+            pr, pc = prev
+            if r != pr and c != pc and occ[pr, c] and occ[r, pc]:
+                break
+            if occ[r, c]:
+                break
+            seen.add((r, c))
+            prev = (r, c)
+    return sum(1 for (r, c) in seen if observed[r, c] == UNKNOWN)
+
+
+def visible_variance(mean, variance, centre, dr, dc, steps, stop_p=0.8):
+    """Reference of the probabilistic raycast: variance summed over the distinct cells seen."""
+    r0, c0 = int(centre[0]), int(centre[1])
+    seen = {(r0, c0)}
+    if mean[r0, c0] < stop_p:
+        for cells in _beam_cells(mean.shape, r0, c0, dr, dc, steps):
+            prev = (r0, c0)
+            acc = float(mean[r0, c0])
+            for r, c in cells:
+                pr, pc = prev
+                if r != pr and c != pc and mean[pr, c] >= stop_p and mean[r, pc] >= stop_p:
+                    break
+                seen.add((r, c))
+                acc += float(mean[r, c])
+                if acc >= stop_p:
+                    break
+                prev = (r, c)
+    return sum(float(variance[r, c]) for (r, c) in seen)

@@ -45,3 +45,32 @@ def random_observed(rng: np.random.Generator, walls: np.ndarray, p_unknown=0.4) 
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(scope="session")
+def small_map():
+    """A small generated floor plan (13 x 40 m), no KTH data needed."""
+    from mapexrl.generator import generate_floor_plan
+    from mapexrl.maps import map_from_raw
+    plan = generate_floor_plan(7, height_m=13.0, width_m=40.0, exterior_doors=0)
+    return map_from_raw(plan.map_id, plan.occ_map, plan.valid_space)
+
+
+def corridor_map():
+    """A 2 m x 60 m corridor with a room above it behind a door near the left end.
+
+    Returns (Map, start): the robot starts in the corridor 10 m from the left end.
+    """
+    from mapexrl.maps import Map
+    H, W = 60, 600
+    walls = np.zeros((H, W), bool)
+    walls[[0, H - 1], :] = True
+    walls[:, [0, W - 1]] = True
+    walls[38, :] = True          # top wall of the corridor (rows 39..57)
+    walls[38, 128:142] = False   # a 1.4 m door into the room above (rows 1..37)
+    walls[1:38, 200] = True      # the room ends at column 200
+    valid = np.zeros((H, W), np.uint8)
+    valid[39:59, 1:W - 1] = 1
+    valid[1:38, 1:200] = 2
+    valid[1:38, 201:W - 1] = 3
+    return Map("corridor", walls, valid, walls | (valid > 0)), (48, 100)

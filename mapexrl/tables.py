@@ -1,0 +1,136 @@
+"""Table II (and later Table I): means with 95 % Student-t confidence intervals, beside the paper.
+
+The confidence interval of a mean over n episodes is the half-width t_{0.975, n-1} * s / sqrt(n),
+s the sample standard deviation (ddof = 1); it is undefined (NaN) for n < 2.
+"""
+from __future__ import annotations
+
+import functools
+import json
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from .maps import splits
+
+COMBINED = "Combined"
+
+
+@functools.lru_cache(maxsize=1)
+def paper_results() -> dict:
+    with resources.files("mapexrl.data").joinpath("paper_results.json").open() as f:
+        return json.load(f)
+
+
+def mean_ci(values, confidence: float = 0.95) -> tuple[float, float, int]:
+    """(mean, CI half-width, n) of ``values``."""
+    x = np.asarray(values, dtype=np.float64)
+    n = len(x)
+    if n == 0:
+        return float("nan"), float("nan"), 0
+    if n < 2:
+        return float(x.mean()), float("nan"), n
+    half = stats.t.ppf(0.5 + confidence / 2, n - 1) * x.std(ddof=1) / np.sqrt(n)
+    return float(x.mean()), float(half), n
+
+
+def _map_label(map_id: str) -> str:
+    return splits()["paper_names"].get(map_id, map_id)
+
+
+def summarise(rows: pd.DataFrame, metrics=("reward", "final_iou")) -> pd.DataFrame:
+    """Tidy table: one row per (method, map label, metric) with mean, ci, n, and the paper's
+    mean/ci where the paper has them. Maps keep the paper's Map 1..5 order; Combined last."""
+    paper = paper_results()
+    out = []
+    labels = sorted({_map_label(m) for m in rows["map"]},
+                    key=lambda s: (not s.startswith("Map "), s))
+    for method, g in rows.groupby("method", sort=False):
+        for label in labels + [COMBINED]:
+            sub = g if label == COMBINED else g[g["map"].map(_map_label) == label]
+            if not len(sub):
+                continue
+            for metric in metrics:
+                mean, ci, n = mean_ci(sub[metric])
+                p = paper["table2"].get(method, {}).get(label)
+                if p is not None and metric == "reward":
+                    pm, pc = p[0], p[1]
+                elif p is not None and metric == "final_iou":
+                    pm, pc = p[2], paper["table2_iou_ci"][method][label]
+                else:
+                    pm = pc = np.nan
+                out.append({"method": method, "map": label, "metric": metric, "mean": mean,
+                            "ci95": ci, "n": n, "paper_mean": pm, "paper_ci95": pc})
+    return pd.DataFrame(out)
+
+
+def improvements(summary: pd.DataFrame) -> pd.DataFrame:
+    """The % reward improvements the paper quotes, ours beside the paper's, where both methods ran."""
+    rew = summary[summary.metric == "reward"].set_index(["method", "map"])["mean"]
+    out = []
+    for item in paper_results()["improvements"]:
+        a, b, label = item["a"], item["b"], item["map"]
+        ours = (100.0 * (rew[(a, label)] / rew[(b, label)] - 1.0)
+                if (a, label) in rew.index and (b, label) in rew.index and rew[(b, label)] != 0
+                else np.nan)
+        out.append({"comparison": item["what"], "ours_percent": ours,
+                    "paper_percent": item["paper_percent"]})
+    return pd.DataFrame(out)
+
+
+def _fmt(mean, ci, digits):
+    if np.isnan(mean):
+        return ""
+    ci_s = "" if np.isnan(ci) else f" ± {ci:.{digits}f}"
+    return f"{mean:.{digits}f}{ci_s}"
+
+
+def markdown_table2(summary: pd.DataFrame, title: str = "") -> str:
+    """Table II in Markdown: per map and combined, reward and IoU (ours), the paper's beside."""
+    names = paper_results()["method_names"]
+    maps_ = list(dict.fromkeys(summary["map"]))
+    lines = []
+    if title:
+        lines += [f"**{title}**", ""]
+    for metric, digits, label in (("reward", 0, "Reward"), ("final_iou", 2, "IoU")):
+        sub = summary[summary.metric == metric]
+        lines.append(f"{label} (mean ± 95 % CI; *paper in italics*)")
+        lines.append("")
+        lines.append("| method | " + " | ".join(maps_) + " |")
+        lines.append("|---" * (len(maps_) + 1) + "|")
+        for method in dict.fromkeys(sub["method"]):
+            cells = []
+            for m in maps_:
+                r = sub[(sub["method"] == method) & (sub["map"] == m)]
+                if not len(r):
+                    cells.append("")
+                    continue
+                r = r.iloc[0]
+                ours = _fmt(r["mean"], r["ci95"], digits)
+                paper = _fmt(r["paper_mean"], r["paper_ci95"], digits)
+                cells.append(ours + (f" (*{paper}*)" if paper else ""))
+            lines.append(f"| {names.get(method, method)} | " + " | ".join(cells) + " |")
+        lines.append("")
+    imp = improvements(summary)
+    imp = imp[~imp.ours_percent.isna()]
+    if len(imp):
+        lines += ["Reward improvement of MapExRL (ours vs the paper's):", "",
+                  "| comparison | ours | paper |", "|---|---|---|"]
+        lines += [f"| {r.comparison} | {r.ours_percent:+.1f} % | +{r.paper_percent:g} % |"
+                  for r in imp.itertuples()]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def write_table2(rows: pd.DataFrame, out_dir: str | Path, title: str = "") -> dict[str, Path]:
+    """Write table2.md and table2.csv (tidy) into ``out_dir``; returns their paths."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    summary = summarise(rows)
+    paths = {"csv": out_dir / "table2.csv", "md": out_dir / "table2.md"}
+    summary.to_csv(paths["csv"], index=False)
+    paths["md"].write_text(markdown_table2(summary, title) + "\n")
+    return paths

@@ -1,0 +1,116 @@
+import json
+import math
+import os
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+
+from mapexrl import evaluation, tables
+from mapexrl.generator import generate_floor_plan, write_mapex
+from mapexrl.maps import load_map
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory):
+    root = tmp_path_factory.mktemp("maps")
+    for i, name in enumerate(["alpha", "beta"]):
+        plan = generate_floor_plan(20 + i, height_m=13.0, width_m=40.0, map_id=name, exterior_doors=0)
+        write_mapex(plan, root)
+    return root
+
+
+def run(data_dir, out, methods, n_starts=2, **kw):
+    ms = [load_map(n, data_dir) for n in ("alpha", "beta")]
+    starts = evaluation.load_eval_starts(ms, n=n_starts, seed=1)
+    spec = evaluation.RunSpec(out_dir=str(out), data_dir=str(data_dir), code_version="test")
+    return evaluation.evaluate(evaluation.episodes_for(methods, starts, seed=1), spec,
+                               n_jobs=2, progress=False, **kw)
+
+
+def test_runner_rows_files_and_skip(tmp_path, data_dir):
+    df = run(data_dir, tmp_path, ["nearest", "random"])
+    assert len(df) == 2 * 2 * 2
+    for col in ("method", "map", "start_index", "seed", "reward", "reward_user_study", "final_iou",
+                "coverage", "distance_m", "steps", "decisions", "wall_time_s", "code_version"):
+        assert col in df.columns
+    assert (tmp_path / "episodes.csv").exists() and (tmp_path / "config.json").exists()
+    ep = evaluation.load_episode(tmp_path, "nearest__alpha__00")
+    assert ep["trajectory"].shape[1] == 2 and ep["iou_curve"].shape[1] == 3
+    assert len(ep["trajectory"]) == df.query("method == 'nearest' and map == 'alpha' and "
+                                             "start_index == 0").steps.iloc[0] + 1
+    # same seed for every method on the same episode
+    assert df.groupby(["map", "start_index"]).seed.nunique().max() == 1
+    mtimes = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "episodes").glob("*.json")}
+    df2 = run(data_dir, tmp_path, ["nearest", "random"])
+    assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "episodes").glob("*.json")} == mtimes
+    pd.testing.assert_frame_equal(df.reset_index(drop=True), df2.reset_index(drop=True))
+
+
+def test_resume_after_killed_worker(tmp_path, data_dir):
+    marker = data_dir / "beta" / "CRASH"
+    marker.write_text("")
+    method = "tests.crash_planner:CrashIfMarked"
+    try:
+        with pytest.raises(Exception):
+            run(data_dir, tmp_path, [method], n_starts=3)
+    finally:
+        marker.unlink()
+    done_before = evaluation.finished(tmp_path)
+    assert done_before  # the alpha episodes that finished were kept ...
+    assert all("__alpha__" in k for k in done_before), done_before  # ... no beta row exists
+    assert not list((tmp_path / "episodes").glob(".*.tmp"))
+    mtimes = {k: (tmp_path / "episodes" / f"{k}.json").stat().st_mtime_ns for k in done_before}
+    df = run(data_dir, tmp_path, [method], n_starts=3)
+    assert len(df) == 6
+    for k, t in mtimes.items():  # finished episodes were not rerun
+        assert (tmp_path / "episodes" / f"{k}.json").stat().st_mtime_ns == t
+
+
+def test_mean_ci_by_hand():
+    x = [1.0, 2.0, 3.0, 4.0]
+    mean, ci, n = tables.mean_ci(x)
+    s = math.sqrt(sum((v - 2.5) ** 2 for v in x) / 3)
+    assert (mean, n) == (2.5, 4)
+    assert ci == pytest.approx(3.182446305284263 * s / 2)  # t_{0.975, 3} = 3.1824
+    assert math.isnan(tables.mean_ci([5.0])[1])
+
+
+def test_table2_on_fixed_rows(tmp_path):
+    rows = pd.DataFrame({
+        "method": ["nearest"] * 4 + ["random"] * 4,
+        "map": ["50052750", "50052750", "50015848", "50015848"] * 2,
+        "reward": [100.0, 200.0, 0.0, 20.0, 300.0, 310.0, 40.0, 60.0],
+        "final_iou": [0.5, 0.6, 0.3, 0.4, 0.7, 0.8, 0.45, 0.55],
+    })
+    s = tables.summarise(rows)
+    r = s[(s.method == "nearest") & (s["map"] == "Map 1") & (s.metric == "reward")].iloc[0]
+    assert r["mean"] == 150 and r["n"] == 2
+    assert r["ci95"] == pytest.approx(stats.t.ppf(0.975, 1) * np.std([100, 200], ddof=1) / np.sqrt(2))
+    assert r["paper_mean"] == 482 and r["paper_ci95"] == 15
+    comb = s[(s.method == "random") & (s["map"] == "Combined") & (s.metric == "final_iou")].iloc[0]
+    assert comb["mean"] == pytest.approx(0.625) and comb["n"] == 4 and comb["paper_mean"] == 0.78
+    assert list(dict.fromkeys(s["map"])) == ["Map 1", "Map 5", "Combined"]
+    paths = tables.write_table2(rows, tmp_path)
+    md = paths["md"].read_text()
+    assert "| Nearest Frontier | 150 ± 635 (*482 ± 15*)" in md
+    assert pd.read_csv(paths["csv"]).shape[0] == len(s)
+
+
+def test_improvements():
+    rows = pd.DataFrame({"method": ["mapexrl", "mapex", "nearest"], "map": ["50015848"] * 3,
+                         "reward": [120.0, 100.0, 60.0], "final_iou": [0.5, 0.4, 0.3]})
+    imp = tables.improvements(tables.summarise(rows)).set_index("comparison")
+    assert imp.loc["MapExRL over MapEx, Map 5", "ours_percent"] == pytest.approx(20.0)
+    assert imp.loc["MapExRL over Nearest, combined", "ours_percent"] == pytest.approx(100.0)
+    assert math.isnan(imp.loc["MapExRL over Random, combined", "ours_percent"])
+    assert imp.loc["MapExRL over MapEx, combined", "paper_percent"] == 4.8
+
+
+def test_fixed_starts_file_is_valid():
+    doc = json.loads(evaluation.starts_file().read_text())
+    assert doc["version"] == 1 and doc["n_per_map"] == 15
+    from mapexrl.maps import split_ids
+    assert list(doc["maps"]) == split_ids("test")
+    assert all(len(v) == 15 for v in doc["maps"].values())

@@ -1,0 +1,84 @@
+import numpy as np
+import pytest
+
+from mapexrl import reference
+from mapexrl.config import ScoringConfig
+from mapexrl.grid import FREE, OCCUPIED, UNKNOWN
+from mapexrl.scoring import FrontierRaycaster, min_max, select_top_n
+from tests.conftest import random_observed, random_walls
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_raycasts_match_reference(seed):
+    rng = np.random.default_rng(seed)
+    walls = random_walls(rng, (45, 55))
+    obs = random_observed(rng, walls, p_unknown=rng.uniform(0.2, 0.8))
+    mean = rng.random(walls.shape).astype(np.float32) * rng.uniform(0.1, 0.6)
+    mean[obs != UNKNOWN] = (obs[obs != UNKNOWN] == OCCUPIED)
+    var = (rng.random(walls.shape) * 0.25).astype(np.float32)
+    var[obs != UNKNOWN] = 0
+    cfg = ScoringConfig(n_beams=int(rng.integers(20, 300)), range_m=float(rng.uniform(1, 4)))
+    rc = FrontierRaycaster(walls.shape, cfg)
+    centres = np.argwhere(obs == FREE)[rng.integers(0, (obs == FREE).sum(), 12)]
+    unknown, visible_var = rc.visible(obs, mean, var, centres)
+    for k, f in enumerate(centres):
+        assert unknown[k] == reference.visible_unknown(obs, f, rc.dr, rc.dc, rc.steps)
+        assert visible_var[k] == pytest.approx(
+            reference.visible_variance(mean, var, f, rc.dr, rc.dc, rc.steps, 0.8), rel=1e-9)
+    # the stamp buffer carries over calls: a second call gives the same numbers
+    u2, v2 = rc.visible(obs, mean, var, centres)
+    assert np.array_equal(unknown, u2) and np.array_equal(visible_var, v2)
+
+
+def test_hand_built_raycast():
+    # 1 x 12 corridor: robot-free cells 0..3 known, 4..11 unknown; a wall at 8 in the mean map
+    obs = np.full((1, 12), UNKNOWN, np.float32)
+    obs[0, :4] = FREE
+    mean = np.zeros((1, 12), np.float32)
+    mean[0, 8] = 0.9
+    var = np.zeros((1, 12), np.float32)
+    var[0, 4:] = 0.1
+    rc = FrontierRaycaster(obs.shape, ScoringConfig(n_beams=4, range_m=1.0))  # 10 cells
+    unknown, visible_var = rc.visible(obs, mean, var, np.array([[0, 3]]))
+    assert unknown[0] == 8  # cells 4..11, unknown is transparent
+    assert visible_var[0] == pytest.approx(0.5)  # cells 4..8: the beam stops at the 0.9 cell
+    # accumulation: two 0.45 cells stop the beam at the second one
+    mean[0, 8] = 0
+    mean[0, 5] = mean[0, 6] = 0.45
+    _, visible_var = rc.visible(obs, mean, var, np.array([[0, 3]]))
+    assert visible_var[0] == pytest.approx(0.3)  # cells 4, 5, 6
+
+
+def test_min_max():
+    assert np.allclose(min_max(np.array([2.0, 4.0, 3.0])), [0, 1, 0.5])
+    assert np.array_equal(min_max(np.array([5.0, 5.0])), [1.0, 1.0])
+    assert len(min_max(np.array([]))) == 0
+
+
+def _select(pred, util, centres, n=3, radius=5.0):
+    centres = np.asarray(centres)
+    return select_top_n(np.asarray(pred, float), np.asarray(util, float), centres,
+                        np.hypot(centres[:, 0], centres[:, 1]) * 0.1, np.ones(len(pred), bool),
+                        0.1, ScoringConfig(top_n=n, dedup_radius_m=radius))
+
+
+def test_top_n_orders_by_prediction_and_pads():
+    t = _select([0.2, 0.9, 0.5], [0, 0, 0], [[0, 0], [0, 100], [0, 200]], n=5)
+    assert t.index.tolist() == [1, 2, 0, -1, -1]
+    assert t.valid.tolist() == [True, True, True, False, False]
+
+
+def test_top_n_dedup_cases():
+    # close (3 m) and both scores within 0.01: one dropped
+    t = _select([0.9, 0.895, 0.1], [0.5, 0.505, 0.1], [[0, 0], [0, 30], [0, 300]])
+    assert t.index.tolist() == [0, 2, -1]
+    # close but utility differs by 0.02: both kept
+    t = _select([0.9, 0.895, 0.1], [0.5, 0.52, 0.1], [[0, 0], [0, 30], [0, 300]])
+    assert t.index.tolist() == [0, 1, 2]
+    # same scores but 6 m apart: both kept
+    t = _select([0.9, 0.9, 0.1], [0.5, 0.5, 0.1], [[0, 0], [0, 60], [0, 300]])
+    assert t.index.tolist() == [0, 1, 2]
+    # not candidates are never selected
+    t = select_top_n(np.array([1.0, 0.5]), np.zeros(2), np.array([[0, 0], [0, 100]]),
+                     np.zeros(2), np.array([False, True]), 0.1, ScoringConfig(top_n=2))
+    assert t.index.tolist() == [1, -1]
