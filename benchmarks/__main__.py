@@ -17,9 +17,9 @@ from pathlib import Path
 
 from mapexrl.config import REPO_ROOT
 
-from . import core
+from . import core, evaluation, simulator
 
-SUITES = {"core": core.run}
+SUITES = {"core": core.run, "simulator": simulator.run, "evaluation": evaluation.run}
 
 
 def main(argv=None) -> int:

@@ -1,4 +1,4 @@
-"""Render results/benchmarks.json as a Markdown table into README.md (between the bench markers).
+"""Render results/benchmarks.json and the result tables into README.md (between their markers).
 
 ``python -m benchmarks.report`` — the README's numbers are copied from the JSON, never typed.
 """
@@ -10,6 +10,9 @@ import re
 from mapexrl.config import REPO_ROOT
 
 START, END = "<!-- bench:start -->", "<!-- bench:end -->"
+
+#: README blocks filled from result files: marker name -> file (relative to the repository)
+FILE_BLOCKS = {"table2-observed": "results/evaluation/observed/table2.md"}
 
 
 def table(results: dict) -> str:
@@ -28,6 +31,13 @@ def main() -> int:
         text = re.sub(re.escape(START) + ".*?" + re.escape(END), lambda _: block, text, flags=re.S)
     else:
         text = text.replace("BENCH_TABLE", block)
+    for name, rel in FILE_BLOCKS.items():
+        start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
+        path = REPO_ROOT / rel
+        if start in text and path.exists():
+            body = path.read_text().strip()
+            text = re.sub(re.escape(start) + ".*?" + re.escape(end),
+                          lambda _: f"{start}\n{body}\n{end}", text, flags=re.S)
     readme.write_text(text)
     print(table(results))
     return 0
