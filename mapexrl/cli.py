@@ -74,7 +74,7 @@ def _cmd_evaluate(args) -> int:
     unknown = [m for m in methods if m not in PLANNERS and ":" not in m]
     if unknown:
         raise ValueError(f"unknown method(s) {', '.join(unknown)}; known: {', '.join(sorted(PLANNERS))}")
-    if args.predictor not in PREDICTORS:
+    if args.predictor not in PREDICTORS and not args.predictor.startswith("ensemble:"):
         raise ValueError(f"unknown predictor {args.predictor!r}; known: {', '.join(sorted(PREDICTORS))}")
     ms, kth = _select_maps(args.maps, args.data)
     starts = evaluation.load_eval_starts(ms, n=args.starts, seed=args.seed)

@@ -140,6 +140,8 @@ class RunSpec:
     data_dir: str | None = None
     code_version: str = ""
     kth: bool = True
+    torch_threads: int = 1
+    """Threads per worker for a torch predictor/policy (workers x threads <= cores)."""
 
 
 def run_job(ep: Episode, spec: RunSpec, cfg: Config = Config()) -> dict:
@@ -148,6 +150,9 @@ def run_job(ep: Episode, spec: RunSpec, cfg: Config = Config()) -> dict:
     from .predictors import make_predictor
     from .simulator import Simulator
 
+    if spec.predictor.startswith("ensemble"):
+        import torch
+        torch.set_num_threads(spec.torch_threads)
     m = _map(ep.map_id, spec.data_dir)
     sim = Simulator(m, make_predictor(spec.predictor, m), cfg)
     planner = make_planner(ep.method)

@@ -66,14 +66,21 @@ class MapExPlanner(Planner):
         return int(np.argmax(decision.mapex_score))
 
 
-def run_episode(sim: Simulator, planner: Planner, start, seed: int | None = None) -> dict:
-    """Run one episode from ``start``; returns the simulator's summary."""
+def run_episode(sim: Simulator, planner: Planner, start, seed: int | None = None,
+                on_decision=None) -> dict:
+    """Run one episode from ``start``; returns the simulator's summary.
+
+    ``on_decision(sim, decision)``, when given, is called at every decision before the planner
+    chooses (e.g. to take snapshots of the observed map).
+    """
     sim.reset(start)
     planner.reset(seed)
     while True:
         decision = sim.decide()
         if decision is None:
             break
+        if on_decision is not None:
+            on_decision(sim, decision)
         k = planner.choose(decision)
         sim.drive(decision, k)
     return sim.summary()

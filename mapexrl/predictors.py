@@ -93,16 +93,33 @@ def fixed_test_double(m, seed: int = 0, max_variance: float = 0.25) -> FixedPred
     return FixedPredictor(np.zeros(m.shape, np.float32), var)
 
 
-#: predictor factories by name: ``name -> (map -> Predictor)``; the ensemble registers here too
+_ENSEMBLES: dict = {}
+
+
+def ensemble(weights_dir=None) -> Predictor:
+    """The learned ensemble from ``weights_dir`` (default: the committed ``weights/predictor``),
+    loaded once per process and shared by every map."""
+    from .prediction.ensemble import DEFAULT_WEIGHTS, EnsemblePredictor
+    key = str(weights_dir or DEFAULT_WEIGHTS)
+    if key not in _ENSEMBLES:
+        _ENSEMBLES[key] = EnsemblePredictor(key)
+    return _ENSEMBLES[key]
+
+
+#: predictor factories by name: ``name -> (map -> Predictor)``. ``ensemble:DIR`` loads the
+#: ensemble of another weights folder (e.g. a building-held-out one).
 PREDICTORS = {
     "observed": lambda m: ObservedOnlyPredictor(),
     "test_double": lambda m: fixed_test_double(m),
     "oracle": lambda m: FixedPredictor.oracle(m.ground_truth),
+    "ensemble": lambda m: ensemble(),
 }
 
 
 def make_predictor(name: str, m) -> Predictor:
     """Build the predictor registered as ``name`` for map ``m``."""
+    if name.startswith("ensemble:"):
+        return ensemble(name.split(":", 1)[1])
     try:
         factory = PREDICTORS[name]
     except KeyError:

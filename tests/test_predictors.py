@@ -16,6 +16,10 @@ class _Map:  # the few attributes the factories read
 
 @pytest.mark.parametrize("name", sorted(PREDICTORS))
 def test_interface_contract(name, rng):
+    if name == "ensemble":
+        from mapexrl.prediction.ensemble import DEFAULT_WEIGHTS
+        if not (DEFAULT_WEIGHTS / "manifest.json").exists():
+            pytest.skip("no committed ensemble weights (tests/test_prediction.py covers a tiny one)")
     walls = random_walls(rng, (40, 50))
     obs = random_observed(rng, walls, 0.5)
     p = make_predictor(name, _Map(walls))

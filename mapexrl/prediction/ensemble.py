@@ -1,0 +1,148 @@
+"""The ensemble predictor (SPEC section 4): 3 members, mean and variance, known cells copied.
+
+A weights folder holds ``manifest.json`` (model config, members, the maps each member saw) and one
+sub-folder per member with ``weights.pt``. Inference runs on the 0.2 m predictor grid (2 x 2
+blocks of simulator cells) and is upsampled to the simulator grid by repetition; CPU by default,
+the GPU when one is present (``device=None``).
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..config import REPO_ROOT
+from ..maps import Map
+from ..predictors import Predictor, copy_known
+from .data import FACTOR, DataConfig, build_dataset, coarse_input
+from .model import MapUNet, ModelConfig
+from .sets import ensemble_sets
+from .train import PROFILES, TrainConfig, train_member
+
+DEFAULT_WEIGHTS = REPO_ROOT / "weights" / "predictor"
+
+
+def default_device() -> torch.device:
+    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
+
+class EnsemblePredictor(Predictor):
+    """Mean and variance of the members' wall probabilities.
+
+    Args:
+        weights_dir: folder with ``manifest.json`` and the members' weights.
+        device: torch device; None = the GPU when present, else the CPU.
+        threads: CPU threads for inference (None leaves torch's setting).
+    """
+
+    name = "ensemble"
+
+    def __init__(self, weights_dir: str | Path = DEFAULT_WEIGHTS, device: str | None = None,
+                 threads: int | None = None):
+        self.weights_dir = Path(weights_dir)
+        manifest_path = self.weights_dir / "manifest.json"
+        if not manifest_path.exists():
+            raise FileNotFoundError(
+                f"{manifest_path}: no predictor weights here. Train them with "
+                f"notebooks/01_train_predictor.ipynb (or mapexrl.prediction.ensemble."
+                f"train_ensemble), or point weights_dir at a folder that has them.")
+        self.manifest = json.loads(manifest_path.read_text())
+        self.device = torch.device(device) if device else default_device()
+        if threads is not None:
+            torch.set_num_threads(threads)
+        cfg = ModelConfig(**{k: tuple(v) if isinstance(v, list) else v
+                             for k, v in self.manifest["model"].items()})
+        self.members = []
+        for member in self.manifest["members"]:
+            net = MapUNet(cfg)
+            path = self.weights_dir / member["dir"] / "weights.pt"
+            try:
+                net.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+            except FileNotFoundError:
+                raise FileNotFoundError(f"{path}: member weights missing") from None
+            net.eval().to(self.device)
+            if self.device.type == "cpu":
+                net = net.to(memory_format=torch.channels_last)
+            self.members.append(net)
+
+    @torch.inference_mode()
+    def coarse_probabilities(self, observed: np.ndarray) -> torch.Tensor:
+        """[M, h, w] each member's wall probability on the 0.2 m predictor grid."""
+        x = torch.from_numpy(coarse_input(observed).astype(np.float32) / 4.0)[None].to(self.device)
+        if self.device.type == "cpu":
+            x = x.contiguous(memory_format=torch.channels_last)
+        return torch.cat([torch.sigmoid(net(x))[0] for net in self.members])
+
+    def predict(self, observed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        H, W = observed.shape
+        probs = self.coarse_probabilities(observed)
+        # mean and (population) variance on the coarse grid, then repeated to 0.1 m cells
+        both = torch.stack([probs.mean(0), probs.var(0, unbiased=False)]).float().cpu().numpy()
+        both = np.repeat(np.repeat(both, FACTOR, 1), FACTOR, 2)[:, :H, :W]
+        mean, var = np.ascontiguousarray(both[0]), np.ascontiguousarray(both[1])
+        copy_known(observed, mean, var)
+        return mean, var
+
+
+def _generated_map(seed: int) -> Map:
+    from ..generator import generate_floor_plan
+    from ..maps import map_from_raw
+    plan = generate_floor_plan(seed)
+    return map_from_raw(plan.map_id, plan.occ_map, plan.valid_space)
+
+
+def train_ensemble(out_dir: str | Path = DEFAULT_WEIGHTS, profile: str = "paper", seed: int = 0,
+                   held_out_building: str | None = None, data_dir=None, n_members: int = 3,
+                   train_cfg: TrainConfig | None = None, model_cfg: ModelConfig = ModelConfig(),
+                   data_cfg: DataConfig | None = None, progress: bool = True,
+                   generated_seeds=None) -> Path:
+    """Build (or load from the cache) the training snapshots, train the members, write the
+    manifest. Resumable: finished members are kept, a member in progress resumes from its
+    checkpoint. Returns the weights folder."""
+    from ..sources import maps_for
+    from .sets import PREDICTOR_GENERATED_SEEDS
+
+    out = Path(out_dir)
+    train_cfg = train_cfg or replace(PROFILES[profile], seed=seed)
+    if data_cfg is None:
+        data_cfg = DataConfig(seed=seed) if profile == "paper" else \
+            DataConfig(seed=seed, planners=("nearest",), starts_per_map=1, budget_steps=150)
+    gen_seeds = generated_seeds if generated_seeds is not None else (
+        PREDICTOR_GENERATED_SEEDS if profile == "paper" else PREDICTOR_GENERATED_SEEDS[:3])
+    kth = maps_for("train", data_dir, announce=False)
+    kth_ids = [m.map_id for m in kth.maps] if kth.kth else []
+    sets = ensemble_sets(n_members, held_out_building, kth_ids=kth_ids, generated_seeds=gen_seeds)
+    if not kth.kth:  # no KTH data: the generated training stand-ins join the generated plans
+        sets = [replace(s, kth=tuple(m.map_id for i, m in enumerate(kth.maps)
+                                     if n_members < 2 or i % n_members != k))
+                for k, s in enumerate(sets)]
+    by_id = {m.map_id: m for m in kth.maps}
+    for s in sorted({g for st in sets for g in st.generated}):
+        m = _generated_map(s)
+        by_id[m.map_id] = m
+    needed = sorted({i for st in sets for i in st.kth} | {f"gen_{g:05d}" for st in sets for g in st.generated})
+    t0 = time.perf_counter()
+    data = {d.map_id: d for d in build_dataset([by_id[i] for i in needed], data_cfg,
+                                               progress=progress)}
+    data_time = time.perf_counter() - t0
+    members = []
+    t1 = time.perf_counter()
+    for k, st in enumerate(sets):
+        ids = list(st.kth) + [f"gen_{g:05d}" for g in st.generated]
+        member_dir = out / f"member_{k}"
+        train_member([data[i] for i in ids], member_dir, replace(train_cfg, seed=seed * 1000 + k),
+                     model_cfg, progress=progress, desc=f"member {k}",
+                     extra={"kth_maps": list(st.kth), "generated_seeds": list(st.generated)})
+        members.append({"dir": member_dir.name, "kth_maps": list(st.kth),
+                        "generated_seeds": list(st.generated)})
+    manifest = {"model": model_cfg.to_dict(), "train": asdict(train_cfg), "data": asdict(data_cfg),
+                "profile": profile, "seed": seed, "held_out_building": held_out_building,
+                "kth": kth.kth, "members": members,
+                "n_snapshots": int(sum(len(d.inputs) for d in data.values())),
+                "data_time_s": round(data_time, 1), "train_time_s": round(time.perf_counter() - t1, 1)}
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
+    return out

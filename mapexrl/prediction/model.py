@@ -1,0 +1,82 @@
+"""The compact inpainting network: a U-Net on the 0.2 m predictor grid with a dilated bottleneck.
+
+Input [B, 2, h, w]: per 0.2 m cell the fractions (0..1) of occupied and of unknown simulator
+cells. Output [B, 1, h, w]: wall logits. Three 2x poolings bring the receptive field of the
+bottleneck's dilated convolutions (dilation 1, 2, 4, 8 at 1.6 m/cell) to tens of metres,
+building scale. Sizes need not be multiples of 8: inputs are padded (as unknown) and cropped back.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    base_channels: int = 12
+    """Channels at full resolution; doubled at each of the 3 poolings."""
+    dilations: tuple[int, ...] = (1, 2, 4, 8)
+    """Residual dilated 3x3 convolutions in the bottleneck."""
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _block(cin: int, cout: int) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(cin, cout, 3, padding=1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True),
+        nn.Conv2d(cout, cout, 3, padding=1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True))
+
+
+class _Dilated(nn.Module):
+    def __init__(self, c: int, d: int):
+        super().__init__()
+        self.conv = nn.Conv2d(c, c, 3, padding=d, dilation=d, bias=False)
+        self.bn = nn.BatchNorm2d(c)
+
+    def forward(self, x):
+        return F.relu(x + self.bn(self.conv(x)))
+
+
+class MapUNet(nn.Module):
+    """Observed map (2 channels) -> wall logits, on the 0.2 m grid."""
+
+    def __init__(self, cfg: ModelConfig = ModelConfig()):
+        super().__init__()
+        c = cfg.base_channels
+        self.cfg = cfg
+        self.enc0 = _block(2, c)
+        self.enc1 = _block(c, 2 * c)
+        self.enc2 = _block(2 * c, 4 * c)
+        self.down3 = nn.Sequential(nn.Conv2d(4 * c, 8 * c, 1, bias=False), nn.BatchNorm2d(8 * c),
+                                   nn.ReLU(inplace=True))
+        self.mid = nn.Sequential(*[_Dilated(8 * c, d) for d in cfg.dilations])
+        self.dec2 = _block(8 * c + 4 * c, 4 * c)
+        self.dec1 = _block(4 * c + 2 * c, 2 * c)
+        self.dec0 = _block(2 * c + c, c)
+        self.head = nn.Conv2d(c, 1, 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h, w = x.shape[-2:]
+        ph, pw = (-h) % 8, (-w) % 8
+        if ph or pw:
+            # pad as unknown: occupied fraction 0, unknown fraction 1
+            pad = torch.zeros(x.shape[0], 2, h + ph, w + pw, dtype=x.dtype, device=x.device)
+            pad[:, 1] = 1.0
+            pad[:, :, :h, :w] = x
+            x = pad
+        e0 = self.enc0(x)
+        e1 = self.enc1(F.max_pool2d(e0, 2))
+        e2 = self.enc2(F.max_pool2d(e1, 2))
+        m = self.mid(self.down3(F.max_pool2d(e2, 2)))
+        d2 = self.dec2(torch.cat([F.interpolate(m, scale_factor=2.0, mode="nearest"), e2], 1))
+        d1 = self.dec1(torch.cat([F.interpolate(d2, scale_factor=2.0, mode="nearest"), e1], 1))
+        d0 = self.dec0(torch.cat([F.interpolate(d1, scale_factor=2.0, mode="nearest"), e0], 1))
+        return self.head(d0)[..., :h, :w]
+
+
+def n_parameters(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())

@@ -1,0 +1,151 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from mapexrl.grid import OCCUPIED, UNKNOWN, new_observed_map
+from mapexrl.lidar import Lidar
+from mapexrl.maps import Map, sample_starts, split_ids
+from mapexrl.prediction import data as pdata
+from mapexrl.prediction import train as ptrain
+from mapexrl.prediction.ensemble import EnsemblePredictor
+from mapexrl.prediction.model import MapUNet, ModelConfig
+from mapexrl.prediction.quality import auroc, thicken_prediction
+from mapexrl.prediction.sets import ensemble_sets
+
+TINY = ModelConfig(base_channels=4, dilations=(1, 2))
+
+
+@pytest.fixture(scope="module")
+def snapshots(small_map, tmp_path_factory):
+    cfg = pdata.DataConfig(planners=("nearest",), starts_per_map=1, budget_steps=60)
+    return [pdata.map_snapshots(small_map, cfg, tmp_path_factory.mktemp("cache"))]
+
+
+def train(snapshots, out, steps=12, seed=0, **kw):
+    cfg = ptrain.TrainConfig(steps=steps, batch_size=4, crop=32, seed=seed, log_every=2,
+                             checkpoint_every=5, threads=1, **kw)
+    return ptrain.train_member(snapshots, out, cfg, TINY, progress=False)
+
+
+def make_ensemble(snapshots, root, n=3):
+    members = []
+    for k in range(n):
+        train(snapshots, root / f"member_{k}", seed=k)
+        members.append({"dir": f"member_{k}"})
+    (root / "manifest.json").write_text(json.dumps({"model": TINY.to_dict(), "members": members}))
+    return root
+
+
+def test_snapshots_cached_and_shaped(small_map, tmp_path):
+    cfg = pdata.DataConfig(planners=("nearest",), starts_per_map=1, budget_steps=40)
+    a = pdata.map_snapshots(small_map, cfg, tmp_path)
+    files = list(tmp_path.glob("*.npz"))
+    assert len(files) == 1
+    mtime = files[0].stat().st_mtime_ns
+    b = pdata.map_snapshots(small_map, cfg, tmp_path)  # from the cache
+    assert files[0].stat().st_mtime_ns == mtime and np.array_equal(a.inputs, b.inputs)
+    h, w = (small_map.shape[0] + 1) // 2, (small_map.shape[1] + 1) // 2
+    assert a.inputs.shape[1:] == (2, h, w) and a.target.shape == (h, w)
+    assert a.inputs.max() <= 4 and np.all(np.diff(a.coverage) > 0)
+    # a different config is a different cache entry
+    pdata.map_snapshots(small_map, pdata.DataConfig(planners=("nearest",), starts_per_map=1,
+                                                    budget_steps=41), tmp_path)
+    assert len(list(tmp_path.glob("*.npz"))) == 2
+
+
+def test_coarse_input_counts():
+    obs = np.full((3, 3), UNKNOWN, np.float32)
+    obs[0, 0] = OCCUPIED
+    obs[0, 1] = 0.0
+    x = pdata.coarse_input(obs)
+    assert x.shape == (2, 2, 2)
+    assert x[0].tolist() == [[1, 0], [0, 0]]
+    assert x[1].tolist() == [[2, 4], [4, 4]]  # beyond the edge counts as unknown
+
+
+def test_never_touches_a_test_map(small_map, tmp_path):
+    test_id = split_ids("test")[0]
+    fake = Map(test_id, small_map.ground_truth, small_map.valid_space, small_map.building_mask)
+    with pytest.raises(ValueError, match="test map"):
+        pdata.map_snapshots(fake, cache_dir=tmp_path)
+    with pytest.raises(ValueError, match="test maps"):
+        pdata.build_dataset([small_map, fake], cache_dir=tmp_path, progress=False)
+    for held in (None, "50015847", "50010535", "50037764", "50052748"):
+        for s in ensemble_sets(3, held):
+            assert not set(s.kth) & set(split_ids("test"))
+            if held:
+                from mapexrl.maps import building_of
+                assert all(building_of(i) != held for i in s.kth)
+    sets = ensemble_sets(3)
+    assert len({s.kth for s in sets}) == 3  # three different subsets
+
+
+def test_model_shapes_any_size():
+    net = MapUNet(TINY).eval()
+    for h, w in ((32, 32), (37, 61), (9, 200)):
+        assert net(torch.zeros(1, 2, h, w)).shape == (1, 1, h, w)
+
+
+def test_tiny_training_lowers_loss(snapshots, tmp_path):
+    train(snapshots, tmp_path, steps=40, lr=5e-3)
+    import pandas as pd
+    log = pd.read_csv(tmp_path / "train_log.csv")
+    assert len(log) == 20
+    assert log.loss.iloc[-3:].mean() < log.loss.iloc[:3].mean()
+    meta = json.loads((tmp_path / "member.json").read_text())
+    assert meta["n_parameters"] > 0 and meta["maps"] == [snapshots[0].map_id]
+
+
+def test_same_seed_same_weights_and_resume(snapshots, tmp_path, monkeypatch):
+    a = torch.load(train(snapshots, tmp_path / "a", seed=3), weights_only=True)
+    b = torch.load(train(snapshots, tmp_path / "b", seed=3), weights_only=True)
+    c = torch.load(train(snapshots, tmp_path / "c", seed=4), weights_only=True)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert not all(torch.equal(a[k], c[k]) for k in a)
+    # interrupted after the step-5 checkpoint, then rerun: the same weights as uninterrupted
+    calls = {"n": 0}
+    original = ptrain.CropSampler.sample
+
+    def flaky(self, batch):
+        calls["n"] += 1
+        if calls["n"] == 8:
+            raise KeyboardInterrupt
+        return original(self, batch)
+
+    monkeypatch.setattr(ptrain.CropSampler, "sample", flaky)
+    with pytest.raises(KeyboardInterrupt):
+        train(snapshots, tmp_path / "d", seed=3)
+    assert (tmp_path / "d" / "checkpoint.pt").exists()
+    monkeypatch.setattr(ptrain.CropSampler, "sample", original)
+    d = torch.load(train(snapshots, tmp_path / "d", seed=3), weights_only=True)
+    assert all(torch.equal(a[k], d[k]) for k in a)
+    assert not (tmp_path / "d" / "checkpoint.pt").exists()
+
+
+def test_ensemble_contract_and_round_trip(snapshots, small_map, tmp_path):
+    root = make_ensemble(snapshots, tmp_path)
+    p = EnsemblePredictor(root, device="cpu")
+    obs = new_observed_map(small_map.shape)
+    Lidar(small_map.shape).scan(small_map.ground_truth, obs, sample_starts(small_map, 1, 0)[0])
+    mean, var = p.predict(obs)
+    assert mean.shape == obs.shape == var.shape and mean.dtype == var.dtype == np.float32
+    known = obs != UNKNOWN
+    assert np.array_equal(mean[known], (obs[known] == OCCUPIED).astype(np.float32))
+    assert (var >= 0).all() and (var[known] == 0).all() and var[~known].max() > 0
+    assert (mean >= 0).all() and (mean <= 1).all()
+    m2, v2 = EnsemblePredictor(root, device="cpu").predict(obs)  # reload: identical
+    assert np.array_equal(mean, m2) and np.array_equal(var, v2)
+    with pytest.raises(FileNotFoundError, match="no predictor weights"):
+        EnsemblePredictor(tmp_path / "nowhere")
+
+
+def test_quality_helpers():
+    obs = np.full((12, 12), UNKNOWN, np.float32)
+    obs[6, 6] = OCCUPIED
+    obs[0, 0] = 0.0
+    t = thicken_prediction(obs, 2)
+    assert t[4:9, 4:9].all() and t.sum() == 25
+    assert auroc(np.array([0.1, 0.2, 0.9, 0.8]), np.array([0, 0, 1, 1])) == 1.0
+    assert auroc(np.array([0.5, 0.5]), np.array([0, 1])) == 0.5
