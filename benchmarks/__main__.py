@@ -17,9 +17,10 @@ from pathlib import Path
 
 from mapexrl.config import REPO_ROOT
 
-from . import core, evaluation, simulator
+from . import core, evaluation, predictor, simulator
 
-SUITES = {"core": core.run, "simulator": simulator.run, "evaluation": evaluation.run}
+SUITES = {"core": core.run, "simulator": simulator.run, "evaluation": evaluation.run,
+          "predictor": predictor.run}
 
 
 def main(argv=None) -> int:

@@ -24,7 +24,8 @@ class Stage:
     notebook: str
     """Path relative to the repository root."""
     outputs: tuple[str, ...]
-    """Files (relative to the root) the stage must leave behind."""
+    """Files (relative to the root) the stage must leave behind; ``{suffix}`` is ``_quick``
+    under the quick profile and empty otherwise, ``{weights}`` the profile's weights root."""
     inputs: tuple[str, ...] = field(default_factory=tuple)
     """Extra files or folders whose content the stage depends on (the library is implied)."""
 
@@ -33,7 +34,17 @@ STAGES: tuple[Stage, ...] = (
     Stage("00_maps", "notebooks/00_maps.ipynb",
           outputs=("figures/test_maps.png", "figures/all_maps.png", "figures/generated_gallery.png",
                    "results/maps.csv")),
+    Stage("01_train_predictor", "notebooks/01_train_predictor.ipynb",
+          outputs=("{weights}/predictor/manifest.json", "figures/predictor_quality{suffix}.png",
+                   "figures/predictor_loss{suffix}.png", "figures/predictor_gallery{suffix}.png",
+                   "results/predictor/quality{suffix}.csv")),
 )
+
+
+def stage_outputs(stage: Stage, profile: str) -> list[str]:
+    suffix = "_quick" if profile == "quick" else ""
+    weights = "work/quick" if profile == "quick" else "weights"
+    return [o.format(suffix=suffix, weights=weights) for o in stage.outputs]
 
 
 def _hash_paths(paths: list[Path]) -> str:
@@ -79,19 +90,22 @@ def run(profile: str = "paper", from_scratch: bool = False, data_dir: str | None
     total = time.perf_counter()
     timings = []
     for stage in stages:
-        stamp_file = out_dir / f"{stage.name}.stamp"
+        suffix = "_quick" if profile == "quick" else ""
+        stamp_file = out_dir / f"{stage.name}{suffix}.stamp"
         stamp = stage_stamp(stage, params)
-        done = all((REPO_ROOT / o).exists() for o in stage.outputs)
+        outputs = stage_outputs(stage, profile)
+        done = all((REPO_ROOT / o).exists() for o in outputs)
         if not from_scratch and done and stamp_file.exists() and stamp_file.read_text() == stamp:
             print(f"[{stage.name}] up to date, skipped")
             timings.append((stage.name, "skipped"))
             continue
         print(f"[{stage.name}] running {stage.notebook} (profile {profile})", flush=True)
         t = time.perf_counter()
-        executed = out_dir / Path(stage.notebook).name
+        executed = out_dir / f"{Path(stage.notebook).stem}{suffix}.ipynb"
         try:
             pm.execute_notebook(str(REPO_ROOT / stage.notebook), str(executed),
-                                parameters={"profile": profile, "data_dir": data_dir},
+                                parameters={"profile": profile, "data_dir": data_dir,
+                                            **({"from_scratch": True} if from_scratch else {})},
                                 cwd=str(REPO_ROOT / "notebooks"), progress_bar=False,
                                 kernel_name="python3")
         except Exception as exc:  # papermill wraps the cell's error; say where to look
@@ -99,7 +113,7 @@ def run(profile: str = "paper", from_scratch: bool = False, data_dir: str | None
                   f"{type(exc).__name__}: {str(exc).strip().splitlines()[-1] if str(exc).strip() else ''}\n"
                   f"  the executed notebook with the failing cell is {executed}", file=sys.stderr)
             return 1
-        missing = [o for o in stage.outputs if not (REPO_ROOT / o).exists()]
+        missing = [o for o in outputs if not (REPO_ROOT / o).exists()]
         if missing:
             print(f"[{stage.name}] FAILED: finished without writing {', '.join(missing)}",
                   file=sys.stderr)

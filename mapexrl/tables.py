@@ -134,3 +134,17 @@ def write_table2(rows: pd.DataFrame, out_dir: str | Path, title: str = "") -> di
     summary.to_csv(paths["csv"], index=False)
     paths["md"].write_text(markdown_table2(summary, title) + "\n")
     return paths
+
+
+def df_to_markdown(df: pd.DataFrame, digits: int = 3, index: bool = True) -> str:
+    """A DataFrame as a Markdown table (no extra dependency)."""
+    def fmt(v):
+        if isinstance(v, (float, np.floating)):
+            return "" if np.isnan(v) else f"{v:.{digits}f}"
+        return str(v)
+    cols = ([df.index.name or ""] if index else []) + [str(c) for c in df.columns]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for idx, row in df.iterrows():
+        cells = ([fmt(idx)] if index else []) + [fmt(v) for v in row.values]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)

@@ -1,0 +1,53 @@
+"""Predictor figures: one ensemble call on the largest test map, its quality on the test maps
+(IoU gain over the observed map alone and over wall thickening at 20/40/60/80 % coverage, the
+variance's AUROC), and the training times recorded in the weights' manifest."""
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+
+from mapexrl import evaluation, maps
+from mapexrl.grid import new_observed_map
+from mapexrl.lidar import Lidar
+from mapexrl.prediction import quality
+from mapexrl.prediction.ensemble import DEFAULT_WEIGHTS, EnsemblePredictor
+from mapexrl.sources import maps_for
+
+from .core import best_of, fig, largest_map
+
+
+def run(quick: bool = False, weights_dir=DEFAULT_WEIGHTS, prefix: str = "predictor") -> dict:
+    if not (weights_dir / "manifest.json").exists():
+        print(f"(no predictor weights in {weights_dir}: predictor benchmarks skipped)")
+        return {}
+    out = {}
+    ens = EnsemblePredictor(weights_dir, device="cpu", threads=2)
+    m, _ = largest_map()
+    obs = new_observed_map(m.shape)
+    lidar = Lidar(m.shape)
+    for s in maps.sample_starts(m, 10, seed=0):
+        lidar.scan(m.ground_truth, obs, s)
+    ens.predict(obs)
+    out[f"{prefix}_ensemble_call_ms"] = fig(best_of(lambda: ens.predict(obs), 3 if quick else 10) * 1e3,
+                                            "ms", "<= 150 ms")
+    manifest = json.loads((weights_dir / "manifest.json").read_text())
+    out[f"{prefix}_train_time_min"] = fig(manifest["train_time_s"] / 60, "min (recorded at training)",
+                                          "<= 60 min" if manifest["profile"] == "paper" else "<= 3 min")
+    out[f"{prefix}_snapshots"] = fig(manifest["n_snapshots"], "snapshots")
+    test = maps_for("test").maps
+    snaps = quality.test_snapshots(test, evaluation.load_eval_starts(test), n_starts=1 if quick else 3)
+    q = quality.evaluate_quality(test, snaps, {"ensemble": ens})
+    piv = q.pivot_table(index="level", columns="method", values="iou", aggfunc="mean")
+    gain = piv["ensemble"] - piv["observed"]
+    gain_thick = piv["ensemble"] - piv["thicken"]
+    mid = [lv for lv in piv.index if 0.39 < lv < 0.61]
+    out[f"{prefix}_gain_vs_observed_40_60"] = fig(gain[mid].mean(), "IoU", ">= +0.15")
+    out[f"{prefix}_gain_vs_thicken_40_60"] = fig(gain_thick[mid].mean(), "IoU", ">= +0.05")
+    out[f"{prefix}_min_gain_vs_observed"] = fig(gain.min(), "IoU", ">= 0 at every level")
+    for lv in piv.index:
+        out[f"{prefix}_iou_at_{int(round(lv * 100))}"] = fig(piv.loc[lv, "ensemble"], "IoU")
+        out[f"{prefix}_observed_iou_at_{int(round(lv * 100))}"] = fig(piv.loc[lv, "observed"], "IoU")
+    out[f"{prefix}_variance_auroc"] = fig(np.nanmean(q.auroc), "AUROC", ">= 0.75")
+    return out
