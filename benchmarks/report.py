@@ -12,7 +12,9 @@ from mapexrl.config import REPO_ROOT
 START, END = "<!-- bench:start -->", "<!-- bench:end -->"
 
 #: README blocks filled from result files: marker name -> file (relative to the repository)
-FILE_BLOCKS = {"table2-observed": "results/evaluation/observed/table2.md"}
+FILE_BLOCKS = {"table2-observed": "results/evaluation/observed/table2.md",
+               "table2-ensemble": "results/evaluation/ensemble/table2.md",
+               "predictor-quality": "results/predictor/quality.md"}
 
 
 def table(results: dict) -> str:

@@ -73,8 +73,10 @@ def run_episode(sim: Simulator, planner: Planner, start, seed: int | None = None
     ``on_decision(sim, decision)``, when given, is called at every decision before the planner
     chooses (e.g. to take snapshots of the observed map).
     """
-    sim.reset(start)
     planner.reset(seed)
+    if hasattr(planner, "run_episode"):  # a policy with its own step loop (motion primitives)
+        return planner.run_episode(sim, start, seed)
+    sim.reset(start)
     while True:
         decision = sim.decide()
         if decision is None:
@@ -92,6 +94,20 @@ PLANNERS: dict[str, type[Planner]] = {
     RandomFrontier.name: RandomFrontier,
     MapExPlanner.name: MapExPlanner,
 }
+
+
+def _policy(cls_name: str):
+    """Lazy factory of a trained policy (importing SB3/torch only when asked for)."""
+    def make():
+        from . import policies
+        return getattr(policies, cls_name)()
+    make.__name__ = cls_name
+    return make
+
+
+#: trained policies, loaded from their committed weights (mapexrl.policies)
+PLANNERS.update({"mapexrl": _policy("SACFrontierPlanner"), "no_pred": _policy("NoPredPlanner"),
+                 "motion_primitive": _policy("MotionPrimitivePolicy")})
 
 
 def make_planner(name: str) -> Planner:

@@ -1,0 +1,125 @@
+import json
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from mapexrl import policies
+from mapexrl.envs import FrontierExplorationEnv, MotionPrimitiveEnv
+from mapexrl.maps import sample_starts
+from mapexrl.planners import run_episode
+from mapexrl.predictors import ObservedOnlyPredictor
+from mapexrl.simulator import Simulator
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def tiny_sac(small_map, out, steps=60, seed=0, variant="mapexrl"):
+    cfg = replace(policies.PROFILES["sac"]["quick"], total_steps=steps, learning_starts=20,
+                  checkpoint_every=20, seed=seed, threads=1)
+    env = lambda: FrontierExplorationEnv(maps=[small_map], use_prediction=variant == "mapexrl")
+    return policies._train("sac", env, cfg, Path(out), variant, progress=False)
+
+
+def test_extractor_shapes(small_map):
+    env = FrontierExplorationEnv(maps=[small_map])
+    ext = policies.MapEncoderExtractor(env.observation_space, channels=(16, 32, 32), map_features=256)
+    assert ext.features_dim == 256 + 51
+    obs, _ = env.reset(seed=0)
+    batch = {"map": torch.as_tensor(obs["map"][None], dtype=torch.float32) / 255.0,
+             "frontiers": torch.as_tensor(obs["frontiers"][None])}
+    assert ext(batch).shape == (1, 307)
+    menv = MotionPrimitiveEnv(maps=[small_map])
+    assert policies.MapEncoderExtractor(menv.observation_space).features_dim == 257
+
+
+def test_tiny_sac_trains_saves_and_loads(small_map, tmp_path):
+    path = tiny_sac(small_map, tmp_path)
+    run = json.loads((tmp_path / "run.json").read_text())
+    assert run["num_timesteps"] == 60 and run["config"]["gamma"] == 0.99
+    assert (tmp_path / "logs" / "progress.csv").exists()
+    assert list((tmp_path / "logs").glob("events.out.tfevents*"))
+    from stable_baselines3 import SAC
+    a, b = SAC.load(path, device="cpu"), SAC.load(path, device="cpu")
+    # separate actor and critic encoders
+    assert a.policy.actor.features_extractor is not a.policy.critic.features_extractor
+    env = FrontierExplorationEnv(maps=[small_map])
+    obs, _ = env.reset(seed=1)
+    for _ in range(5):
+        x, _ = a.predict(obs, deterministic=True)
+        y, _ = b.predict(obs, deterministic=True)
+        assert np.array_equal(x, y)
+        obs, _, term, _, _ = env.step(x)
+        if term:
+            break
+    # as a planner in the simulator
+    planner = policies.SACFrontierPlanner(path)
+    sim = Simulator(small_map, ObservedOnlyPredictor())
+    s = run_episode(sim, planner, sample_starts(small_map, 1, seed=2)[0])
+    assert s["steps"] > 0 and s["decisions"] > 0
+
+
+def test_same_seed_same_first_actions(small_map, tmp_path):
+    from stable_baselines3 import SAC
+    actions = []
+    for run in ("a", "b"):
+        cfg = replace(policies.PROFILES["sac"]["quick"], learning_starts=10, batch_size=8, seed=5,
+                      threads=1)
+        env = FrontierExplorationEnv(maps=[small_map])
+        model = SAC("MultiInputPolicy", env, learning_starts=cfg.learning_starts, batch_size=8,
+                    buffer_size=300, seed=5, device="cpu",
+                    policy_kwargs=dict(features_extractor_class=policies.MapEncoderExtractor,
+                                       share_features_extractor=False, net_arch=[32, 32]))
+        seen = []
+
+        class Record(policies.BaseCallback):
+            def _on_step(self):
+                seen.append(np.array(self.locals["actions"]).copy())
+                return True
+
+        model.learn(total_timesteps=40, callback=Record())
+        actions.append(np.concatenate(seen))
+    assert len(actions[0]) == 40 and np.array_equal(actions[0], actions[1])
+
+
+def test_resume_after_kill_9(tmp_path):
+    out = tmp_path / "run"
+    cmd = [sys.executable, str(REPO / "tests" / "policy_run.py"), str(out), "100"]
+    proc = subprocess.Popen(cmd, cwd=REPO)
+    t0 = time.time()
+    while not (out / "checkpoint" / "step.json").exists():
+        assert proc.poll() is None, "training ended before its first checkpoint"
+        assert time.time() - t0 < 240
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (out / "policy.zip").exists()
+    step = json.loads((out / "checkpoint" / "step.json").read_text())["num_timesteps"]
+    assert 0 < step < 100 and (out / "checkpoint" / "replay_buffer.pkl").exists()
+    subprocess.run(cmd, cwd=REPO, check=True)
+    run = json.loads((out / "run.json").read_text())
+    assert run["num_timesteps"] == 100 and (out / "policy.zip").exists()
+
+
+def test_ppo_smoke(small_map, tmp_path):
+    cfg = replace(policies.PROFILES["ppo"]["quick"], total_steps=100, n_steps=50, batch_size=25,
+                  threads=1)
+    path = policies._train("ppo", lambda: MotionPrimitiveEnv(maps=[small_map]), cfg, tmp_path,
+                           "motion_primitive", progress=False)
+    planner = policies.MotionPrimitivePolicy(path)
+    sim = Simulator(small_map, ObservedOnlyPredictor())
+    from mapexrl.config import Config, EpisodeConfig
+    sim = Simulator(small_map, ObservedOnlyPredictor(), Config(episode=EpisodeConfig(budget_steps=30)))
+    s = run_episode(sim, planner, sample_starts(small_map, 1, seed=0)[0])
+    assert s["steps"] == 30 and s["end_reason"] in ("budget", "iou", "no_frontier")
+
+
+def test_missing_policy_is_a_clear_error(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no trained policy"):
+        policies.SACFrontierPlanner(tmp_path / "nope.zip")
