@@ -121,6 +121,23 @@ def _edge(cost, r, c, k, H, W):
 
 
 @nb.njit(cache=True)
+def _bucket_queue(cost, extra):
+    """Empty bucket ring for integer weights <= 7 * max cost (+ ``extra`` buckets) and the entry
+    pool: a cell's key improves at most once per neighbour settled, so 8 entries per cell bound
+    the pool (np.empty only reserves; the pages touched are ~1.2 n entries)."""
+    n = cost.shape[0]
+    wmax = 0
+    for i in range(n):
+        if cost[i] > wmax:
+            wmax = cost[i]
+    nb_buckets = 7 * wmax + 1 + extra
+    head = np.full(nb_buckets, -1, dtype=np.int32)
+    pool_node = np.empty(8 * n + 1, dtype=np.int32)
+    pool_next = np.empty(8 * n + 1, dtype=np.int32)
+    return nb_buckets, head, pool_node, pool_next
+
+
+@nb.njit(cache=True)
 def _distance_field(cost, W, s, dist, length, parent):
     """Exact Dijkstra with a bucket queue over a cost map framed by impassable cells.
 
@@ -128,18 +145,7 @@ def _distance_field(cost, W, s, dist, length, parent):
     so no neighbour test needs a bounds check; ``s`` the flat start index. Weights are at most
     7 * max cost, so a ring of that many + 1 buckets holds every pending distance.
     """
-    n = cost.shape[0]
-    wmax = 0
-    for i in range(n):
-        if cost[i] > wmax:
-            wmax = cost[i]
-    nb_buckets = 7 * wmax + 1
-    head = np.full(nb_buckets, -1, dtype=np.int32)
-    # a cell's distance improves at most once per neighbour settled: <= 8 entries per cell
-    # (np.empty only reserves; the pages actually touched are ~1.2 n entries)
-    cap = 8 * n + 1
-    pool_node = np.empty(cap, dtype=np.int32)
-    pool_next = np.empty(cap, dtype=np.int32)
+    nb_buckets, head, pool_node, pool_next = _bucket_queue(cost, 0)
     dist[:] = UNREACHABLE32
     length[:] = np.inf
     parent[:] = -1
@@ -204,16 +210,7 @@ def _astar(cost, W, s, t, g, parent):
     ring of 7 * max cost + 8 buckets is an exact priority queue. Returns the cost of the path
     (:data:`UNREACHABLE` if none); ``parent`` then holds it.
     """
-    n = cost.shape[0]
-    wmax = 0
-    for i in range(n):
-        if cost[i] > wmax:
-            wmax = cost[i]
-    nb_buckets = 7 * wmax + 8
-    head = np.full(nb_buckets, -1, dtype=np.int32)
-    cap = 8 * n + 1
-    pool_node = np.empty(cap, dtype=np.int32)
-    pool_next = np.empty(cap, dtype=np.int32)
+    nb_buckets, head, pool_node, pool_next = _bucket_queue(cost, 7)
     g[:] = UNREACHABLE32
     tr = t // W
     tc = t - tr * W

@@ -222,10 +222,8 @@ class Simulator:
         self.final_iou = self.evaluate_iou() if iou is None else iou
 
     # --- decisions and driving -------------------------------------------------------------
-    def decide(self) -> Decision | None:
-        """Predict, score frontiers, check termination. Returns None when the episode ended."""
-        if self.done:
-            return None
+    def _evaluate_state(self) -> Decision | None:
+        """Predict, evaluate the IoU, check termination; the Decision when the episode goes on."""
         mean, variance = self.predict()
         iou = self.evaluate_iou(mean)
         if self.remaining_budget <= 0:
@@ -238,7 +236,15 @@ class Simulator:
         if not d.candidate.any():
             self._end(END_NO_FRONTIER, iou)
             return None
-        self.decisions += 1
+        return d
+
+    def decide(self) -> Decision | None:
+        """Predict, score frontiers, check termination. Returns None when the episode ended."""
+        if self.done:
+            return None
+        d = self._evaluate_state()
+        if d is not None:
+            self.decisions += 1
         return d
 
     def drive(self, decision: Decision, k: int) -> str:
@@ -341,20 +347,8 @@ class Simulator:
     def check_termination(self) -> bool:
         """Evaluate the IoU and the frontiers now (the motion-primitive loop has no decisions);
         ends the episode when a termination condition holds. Returns ``self.done``."""
-        if self.done:
-            return True
-        mean, _ = self.predict()
-        iou = self.evaluate_iou(mean)
-        if self.remaining_budget <= 0:
-            self._end(END_BUDGET, iou)
-        elif iou >= self.cfg.episode.iou_stop:
-            self._end(END_IOU, iou)
-        else:
-            f = find_frontiers(self.observed, self.cfg.frontiers)
-            reach = reachable_mask(cost_map(self.observed, self.cfg.planning), self.pose)
-            tol = int(np.floor(self.cfg.planning.goal_tolerance_m / self.map.resolution_m))
-            if not (approach_cells(reach, f.centres, tol)[:, 0] >= 0).any():
-                self._end(END_NO_FRONTIER, iou)
+        if not self.done:
+            self._evaluate_state()
         return self.done
 
     # --- results ---------------------------------------------------------------------------

@@ -80,3 +80,13 @@ def render_panels(observed: np.ndarray, mean: np.ndarray | None, trajectory, fro
     img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
     plt.close(fig)
     return img
+
+
+def choose_map(env, options: dict) -> Map:
+    """The episode's map: ``options["map"]`` (an id or a Map) or a seeded draw from the pool."""
+    m = options.get("map")
+    if m is None:
+        return env.maps[env.np_random.integers(len(env.maps))]
+    if isinstance(m, Map):
+        return m
+    return env._by_id.get(m) or resolve_maps([m])[0]

@@ -11,7 +11,8 @@ from ..config import Config
 from ..maps import Map
 from ..observation import IMAGE_SIZE, decision_slots, frontier_vector, robot_image
 from ..simulator import Decision, Simulator
-from .common import PredictorSpec, StartSampler, make_predictor, render_panels, resolve_maps
+from .common import (PredictorSpec, StartSampler, choose_map, make_predictor, render_panels,
+                     resolve_maps)
 
 
 class FrontierExplorationEnv(gym.Env):
@@ -91,11 +92,7 @@ class FrontierExplorationEnv(gym.Env):
         super().reset(seed=seed)
         options = options or {}
         for _ in range(100):
-            m = options.get("map")
-            if m is None:
-                m = self.maps[self.np_random.integers(len(self.maps))]
-            elif not isinstance(m, Map):
-                m = self._by_id.get(m) or resolve_maps([m])[0]
+            m = choose_map(self, options)
             start = options.get("start") or self._starts.draw(m, self.np_random)
             self.sim = self._simulator(m)
             self.sim.reset(start)

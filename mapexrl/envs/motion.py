@@ -11,7 +11,8 @@ from ..config import Config
 from ..maps import Map
 from ..observation import IMAGE_SIZE, robot_image
 from ..simulator import Simulator
-from .common import PredictorSpec, StartSampler, make_predictor, render_panels, resolve_maps
+from .common import (PredictorSpec, StartSampler, choose_map, make_predictor, render_panels,
+                     resolve_maps)
 
 #: 8 compass moves (drow, dcol) in cells: N, NE, E, SE, S, SW, W, NW. Straight moves are 6 cells
 #: (0.6 m); diagonal ones 4 + 4 cells (0.57 m), the grid move closest to 0.6 m.
@@ -77,11 +78,7 @@ class MotionPrimitiveEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         options = options or {}
-        m = options.get("map")
-        if m is None:
-            m = self.maps[self.np_random.integers(len(self.maps))]
-        elif not isinstance(m, Map):
-            m = self._by_id.get(m) or resolve_maps([m])[0]
+        m = choose_map(self, options)
         start = options.get("start") or self._starts.draw(m, self.np_random)
         sim = self._sims.get(m.map_id)
         if sim is None:
