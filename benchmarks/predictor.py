@@ -50,4 +50,12 @@ def run(quick: bool = False, weights_dir=DEFAULT_WEIGHTS, prefix: str = "predict
         out[f"{prefix}_iou_at_{int(round(lv * 100))}"] = fig(piv.loc[lv, "ensemble"], "IoU")
         out[f"{prefix}_observed_iou_at_{int(round(lv * 100))}"] = fig(piv.loc[lv, "observed"], "IoU")
     out[f"{prefix}_variance_auroc"] = fig(np.nanmean(q.auroc), "AUROC", ">= 0.75")
+    if prefix == "predictor":
+        # the quick profile from scratch: data generation (empty cache) and three members
+        import tempfile
+        from mapexrl.prediction.ensemble import train_ensemble
+        with tempfile.TemporaryDirectory() as tmp:
+            t = time.perf_counter()
+            train_ensemble(f"{tmp}/w", profile="quick", cache_dir=f"{tmp}/cache", progress=False)
+            out["predictor_quick_profile_total_s"] = fig(time.perf_counter() - t, "s", "<= 180 s")
     return out

@@ -163,7 +163,7 @@ def run_job(ep: Episode, spec: RunSpec, cfg: Config = Config()) -> dict:
            "start_row": ep.start[0], "start_col": ep.start[1], "seed": ep.seed,
            **{k: v for k, v in summary.items() if k not in ("map", "start_row", "start_col")},
            "wall_time_s": time.perf_counter() - t, "code_version": spec.code_version,
-           "kth": spec.kth}
+           "kth": spec.kth, "predictor_precision": getattr(sim.predictor, "precision", "")}
     folder = Path(spec.out_dir) / "episodes"
     log = sim.log
     _atomic_write(folder / f"{ep.key}.npz", lambda tmp: np.savez_compressed(

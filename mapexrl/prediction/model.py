@@ -67,6 +67,8 @@ class MapUNet(nn.Module):
             pad = torch.zeros(x.shape[0], 2, h + ph, w + pw, dtype=x.dtype, device=x.device)
             pad[:, 1] = 1.0
             pad[:, :, :h, :w] = x
+            if x.is_contiguous(memory_format=torch.channels_last):
+                pad = pad.contiguous(memory_format=torch.channels_last)
             x = pad
         e0 = self.enc0(x)
         e1 = self.enc1(F.max_pool2d(e0, 2))
