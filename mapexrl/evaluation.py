@@ -220,9 +220,11 @@ def evaluate(episodes: Iterable[Episode], spec: RunSpec, cfg: Config = Config(),
             except ImportError:
                 raise RuntimeError("backend='ray' needs Ray: pip install 'ray[default]'") from None
             register_ray()
+        # Ray's joblib backend returns results only as a list: the bar then moves at the end
+        # (finished episodes are still written by the workers as they finish)
+        return_as = "generator_unordered" if backend == "loky" else "list"
         with parallel_config(backend=backend, n_jobs=n_jobs):
-            jobs = Parallel(return_as="generator_unordered")(
-                delayed(run_job)(e, spec, cfg) for e in todo)
+            jobs = Parallel(return_as=return_as)(delayed(run_job)(e, spec, cfg) for e in todo)
             for _ in tqdm(jobs, total=len(todo), desc=f"episodes ({len(done)} done before)",
                           disable=not progress, unit="ep"):
                 pass
