@@ -96,13 +96,15 @@ def draw_gallery(real: Sequence[Map], generated: Sequence[Map], path: str | Path
 
 def draw_episode(ax, observed: np.ndarray, trajectory=None, frontiers=None, goals=None,
                  title: str | None = None, resolution_m: float = 0.1) -> None:
-    """Observed map with the robot's path (blue), frontier centres (orange) and goals (red x)."""
+    """Observed map with the robot's path (blue line; red dot = start, blue triangle = robot now),
+    frontier centres (orange dots) and goals (red x)."""
     h, w = observed.shape[0] * resolution_m, observed.shape[1] * resolution_m
     ax.imshow(observed_image(observed), extent=(0, w, h, 0), interpolation="nearest")
     if trajectory is not None and len(trajectory):
         t = (np.asarray(trajectory, dtype=float) + 0.5) * resolution_m
         ax.plot(t[:, 1], t[:, 0], color="tab:blue", lw=1.2)
-        ax.plot(t[0, 1], t[0, 0], "o", color="red", ms=5)
+        ax.plot(t[0, 1], t[0, 0], "o", color="red", ms=5)  # start
+        ax.plot(t[-1, 1], t[-1, 0], "^", color="tab:blue", mec="k", ms=7)  # robot now
     if frontiers is not None and len(frontiers):
         f = (np.asarray(frontiers, dtype=float) + 0.5) * resolution_m
         ax.plot(f[:, 1], f[:, 0], "o", color="orange", ms=4, mec="k", mew=0.4)

@@ -1,0 +1,46 @@
+import nbformat
+import pytest
+
+from mapexrl import pipeline
+from mapexrl.config import REPO_ROOT
+
+
+@pytest.fixture
+def tiny_stage(tmp_path, monkeypatch):
+    """A one-cell notebook writing one output file under a temporary 'repository'."""
+    nb = nbformat.v4.new_notebook()
+    p = nbformat.v4.new_code_cell('profile = "paper"\ndata_dir = None\nfrom_scratch = False')
+    p.metadata["tags"] = ["parameters"]
+    nb.cells = [p, nbformat.v4.new_code_cell(
+        "import pathlib, time\n"
+        f"out = pathlib.Path({str(tmp_path)!r}) / ('out_' + profile + '.txt')\n"
+        "out.write_text(str(time.time_ns()))")]
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    (tmp_path / "nb.ipynb").write_text(nbformat.writes(nb))
+    monkeypatch.setattr(pipeline, "REPO_ROOT", tmp_path)
+    (tmp_path / "mapexrl").mkdir()
+    (tmp_path / "notebooks").mkdir()
+    return pipeline.Stage("tiny", "nb.ipynb", outputs=("out_{profile}.txt",))
+
+
+def test_stage_runs_then_skips_then_reruns(tiny_stage, tmp_path, monkeypatch):
+    monkeypatch.setattr(pipeline, "stage_outputs",
+                        lambda st, profile: [o.format(profile=profile) for o in st.outputs])
+    out = tmp_path / "out_paper.txt"
+    assert pipeline.run(stages=(tiny_stage,), out_dir=tmp_path / "runs") == 0
+    first = out.read_text()
+    assert pipeline.run(stages=(tiny_stage,), out_dir=tmp_path / "runs") == 0
+    assert out.read_text() == first  # unchanged inputs: skipped
+    (tmp_path / "mapexrl" / "x.py").write_text("changed = True\n")
+    assert pipeline.run(stages=(tiny_stage,), out_dir=tmp_path / "runs") == 0
+    second = out.read_text()
+    assert second != first  # the library changed: rerun
+    assert pipeline.run(stages=(tiny_stage,), from_scratch=True, out_dir=tmp_path / "runs") == 0
+    assert out.read_text() != second  # --from-scratch: rerun
+    assert (tmp_path / "runs" / "nb.ipynb").exists()
+
+
+def test_failing_stage_reports_and_stops(tiny_stage, tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(pipeline, "stage_outputs", lambda st, profile: ["never_written.txt"])
+    assert pipeline.run(stages=(tiny_stage,), out_dir=tmp_path / "runs") == 1
+    assert "FAILED" in capsys.readouterr().err
