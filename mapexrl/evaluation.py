@@ -210,8 +210,12 @@ def evaluate(episodes: Iterable[Episode], spec: RunSpec, cfg: Config = Config(),
     out.mkdir(parents=True, exist_ok=True)
     done = finished(out)
     todo = [e for e in episodes if e.key not in done]
+    run = asdict(spec)
+    for key in ("out_dir", "data_dir"):  # paths inside the repository are recorded relative to it
+        if run[key] and Path(run[key]).resolve().is_relative_to(REPO_ROOT):
+            run[key] = str(Path(run[key]).resolve().relative_to(REPO_ROOT))
     _atomic_write(out / "config.json", lambda tmp: Path(tmp).write_text(json.dumps(
-        {"config": cfg.to_dict(), "run": asdict(spec), "n_episodes_requested": len(done) + len(todo)},
+        {"config": cfg.to_dict(), "run": run, "n_episodes_requested": len(done) + len(todo)},
         indent=1)))
     if todo:
         if backend == "ray":
