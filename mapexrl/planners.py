@@ -6,6 +6,7 @@ to visit. :func:`run_episode` is the one loop every method shares.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from typing import Callable
 
 import numpy as np
 
@@ -89,7 +90,8 @@ def run_episode(sim: Simulator, planner: Planner, start, seed: int | None = None
 
 
 #: planners by name; the trained policies register here too (mapexrl.policies)
-PLANNERS: dict[str, type[Planner]] = {
+#: name -> zero-argument factory (a Planner class, or a lazy loader of a trained policy)
+PLANNERS: dict[str, Callable[[], Planner]] = {
     NearestFrontier.name: NearestFrontier,
     RandomFrontier.name: RandomFrontier,
     MapExPlanner.name: MapExPlanner,

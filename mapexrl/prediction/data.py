@@ -43,12 +43,6 @@ class DataConfig:
     seed: int = 0
 
 
-def _blocks(a: np.ndarray, factor: int = FACTOR) -> np.ndarray:
-    h, w = a.shape
-    ph, pw = (-h) % factor, (-w) % factor
-    return a, ph, pw
-
-
 def block_count(mask: np.ndarray, factor: int = FACTOR) -> np.ndarray:
     """uint8 [ceil(H/f), ceil(W/f)]: True cells per f x f block (the border padded with False)."""
     h, w = mask.shape
