@@ -148,3 +148,88 @@ def df_to_markdown(df: pd.DataFrame, digits: int = 3, index: bool = True) -> str
         cells = ([fmt(idx)] if index else []) + [fmt(v) for v in row.values]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def latex_table2(summary: pd.DataFrame) -> str:
+    """Table II as a LaTeX tabular (booktabs): reward ± CI and IoU per map, paper values beside."""
+    names = paper_results()["method_names"]
+    maps_ = list(dict.fromkeys(summary["map"]))
+    rew = summary[summary.metric == "reward"].set_index(["method", "map"])
+    iou = summary[summary.metric == "final_iou"].set_index(["method", "map"])
+    lines = [r"\begin{tabular}{l" + "c" * len(maps_) + "}", r"\toprule",
+             " & " + " & ".join(rf"\textbf{{{m}}}" for m in maps_) + r" \\ \midrule"]
+    for method in dict.fromkeys(summary["method"]):
+        for source, label in (("mean", names.get(method, method)), ("paper_mean", "\\quad paper")):
+            cells = []
+            for m in maps_:
+                if (method, m) not in rew.index:
+                    cells.append("")
+                    continue
+                r, i = rew.loc[(method, m)], iou.loc[(method, m)]
+                ci_key = "ci95" if source == "mean" else "paper_ci95"
+                if np.isnan(r[source]):
+                    cells.append("--")
+                    continue
+                ci = "" if np.isnan(r[ci_key]) else rf"$\pm${r[ci_key]:.0f}"
+                cells.append(rf"{r[source]:.0f}{ci}, {i[source]:.2f}")
+            lines.append(f"{label} & " + " & ".join(cells) + r" \\")
+    lines += [r"\bottomrule", r"\end{tabular}"]
+    return "\n".join(lines) + "\n"
+
+
+# --- Table I (user study) -------------------------------------------------------------------
+def summarise_table1(rows: pd.DataFrame) -> pd.DataFrame:
+    """Rows (columns ``row``, ``map`` label, ``reward_user_study``) -> one line per (row, map)
+    and Combined with mean, ci95, n, and the paper's mean/ci where the paper has them."""
+    paper = paper_results()["table1"]["rows"]
+    out = []
+    for row, g in rows.groupby("row", sort=False):
+        labels = [m for m in paper_results()["table1"]["maps"] if m != COMBINED
+                  and m in set(g["map"])] + sorted(set(g["map"]) - set(paper_results()["table1"]["maps"]))
+        for label in labels + [COMBINED]:
+            sub = g if label == COMBINED else g[g["map"] == label]
+            mean, ci, n = mean_ci(sub["reward_user_study"])
+            pm, pc = paper.get(row, {}).get(label, (np.nan, np.nan))
+            out.append({"row": row, "map": label, "mean": mean, "ci95": ci, "n": n,
+                        "paper_mean": pm, "paper_ci95": pc})
+    return pd.DataFrame(out)
+
+
+def _row_name(row: str) -> str:
+    names = paper_results()["method_names"]
+    method, _, rnd = row.partition(" ")
+    return f"{names[method]} {rnd}" if method in names else row
+
+
+def markdown_table1(summary: pd.DataFrame) -> str:
+    """Table I in Markdown: the paper's human rows (quoted), our MapEx and MapExRL rows with the
+    paper's beside in italics, and any human sessions recorded with our interface."""
+    t1 = paper_results()["table1"]
+    maps_ = t1["maps"]
+    ours = {r: g.set_index("map") for r, g in summary.groupby("row", sort=False)}
+    lines = ["User-study reward IoU x 1000 + B_r (mean ± 95 % CI; *paper in italics*; rows marked "
+             "*quoted* are the paper's human participants, not rerun)", "",
+             "| | " + " | ".join(maps_) + " |", "|---" * (len(maps_) + 1) + "|"]
+
+    def cells(row):
+        out = []
+        for m in maps_:
+            s = ""
+            if row in ours and m in ours[row].index:
+                r = ours[row].loc[m]
+                s = _fmt(r["mean"], r["ci95"], 0) + (f" (n={int(r['n'])})" if m == COMBINED else "")
+            p = t1["rows"].get(row, {}).get(m)
+            if p is not None:
+                s += (" " if s else "") + f"(*{p[0]} ± {p[1]}*)"
+            out.append(s)
+        return out
+
+    for block in ("R1", "R2", "R1&2", "R3"):
+        for row in [r for r in t1["rows"] if r.endswith(" " + block)] + \
+                [r for r in ours if r.endswith(" " + block) and r not in t1["rows"]]:
+            quoted = row in t1["quoted_rows"]
+            name = _row_name(row) + (" *(quoted)*" if quoted else "")
+            if not quoted and row not in ours:
+                name += " (not run)"
+            lines.append(f"| {name} | " + " | ".join(cells(row)) + " |")
+    return "\n".join(lines) + "\n"
