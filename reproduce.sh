@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # mapexrl: one command for the main job, one for the tests.
 #
-#   ./reproduce.sh [--profile paper|quick] [--from-scratch]   run the pipeline (notebooks in order)
+#   ./reproduce.sh [--profile paper|quick] [--from-scratch | --reevaluate] [--only STAGE]
+#                                                             run the pipeline (notebooks in order)
 #   ./reproduce.sh test [pytest args]                         run the test suite
 #   ./reproduce.sh bench [--quick]                            run the benchmarks
 #
@@ -15,7 +16,7 @@ root="$(pwd)"
 cmd="main"
 case "${1:-}" in
   test|bench|main) cmd="$1"; shift ;;
-  -h|--help) sed -n '2,10p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+  -h|--help) sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
 esac
 
 environment/setup_env.sh
@@ -33,14 +34,17 @@ esac
 
 profile="paper"
 from_scratch=0
+extra=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --profile) profile="${2:?--profile needs quick or paper}"; shift 2 ;;
     --profile=*) profile="${1#*=}"; shift ;;
     --from-scratch) from_scratch=1; shift ;;
+    --reevaluate) extra+=(--reevaluate); shift ;;
+    --only) extra+=(--only "${2:?--only needs a stage name}"); shift 2 ;;
     *) echo "error: unknown option '$1' (see ./reproduce.sh --help)" >&2; exit 2 ;;
   esac
 done
 case "$profile" in quick|paper) ;; *) echo "error: --profile must be quick or paper" >&2; exit 2 ;; esac
 
-exec "$py" -m mapexrl.pipeline --profile "$profile" $([ "$from_scratch" = 1 ] && echo --from-scratch)
+exec "$py" -m mapexrl.pipeline --profile "$profile" $([ "$from_scratch" = 1 ] && echo --from-scratch) "${extra[@]}"

@@ -51,8 +51,40 @@ def run(quick: bool = False) -> dict:
     gps = n_grad / (time.perf_counter() - t)
     n_params = sum(p.numel() for p in model.policy.parameters())
     projected_h = (cfg.total_steps / dps + cfg.total_steps * cfg.gradient_steps / gps) / 3600
-    return {"sac_decisions_per_s": fig(dps, f"decisions/s ({name} predictor)"),
+    same = first_actions_identical(40 if quick else 200)
+    return {"sac_first_actions_identical": fig(same, f"1 = two runs, same seed, same first "
+                                                     f"{40 if quick else 200} actions (paper network)",
+                                               "1"),
+            "sac_decisions_per_s": fig(dps, f"decisions/s ({name} predictor)"),
             "sac_gradient_steps_per_s": fig(gps, "gradient steps/s (batch 256, 2 threads)"),
             "sac_policy_parameters": fig(n_params, "parameters (actor + critics + targets)"),
             "sac_paper_run_projected_h": fig(projected_h, "h (10k decisions x 4 gradient steps)",
                                              "<= 3 h")}
+
+
+def first_actions_identical(n: int = 200, learning_starts: int = 100) -> float:
+    """Two fresh SAC runs with the paper's network and update (batch 256, 4 gradient steps) and
+    the same seed, observed-only predictor on the training maps: 1.0 when their first ``n``
+    actions (``n - learning_starts`` of them after updates began) are bit-identical."""
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    cfg = policies.SACConfig()
+    runs = []
+    for _ in range(2):
+        env = FrontierExplorationEnv(maps="train", predictor="observed")
+        model = SAC("MultiInputPolicy", env, batch_size=cfg.batch_size, buffer_size=1000,
+                    learning_starts=min(learning_starts, n // 2), gradient_steps=cfg.gradient_steps,
+                    tau=cfg.tau, learning_rate=cfg.learning_rate, seed=0, device="cpu",
+                    policy_kwargs=dict(features_extractor_class=policies.MapEncoderExtractor,
+                                       share_features_extractor=False, net_arch=list(cfg.net_arch)))
+        seen = []
+
+        class Record(BaseCallback):
+            def _on_step(self):
+                seen.append(np.array(self.locals["actions"]).copy())
+                return True
+
+        model.learn(total_timesteps=n, callback=Record())
+        runs.append(np.concatenate(seen))
+    return float(len(runs[0]) == n and np.array_equal(runs[0], runs[1]))

@@ -85,6 +85,11 @@ class Episode:
         return f"{method}__{self.map_id}__{self.start_index:02d}"
 
 
+def row_key(row) -> str:
+    """The episode file stem of a result row (a namedtuple/Series with method, map, start_index)."""
+    return Episode(row.method, row.map, int(row.start_index), (0, 0), 0).key
+
+
 def episodes_for(methods: Sequence[str], starts: dict[str, np.ndarray], seed: int = 0) -> list[Episode]:
     """Every (method, map, start) combination; the episode seed depends on map and start only,
     so that every method sees the same seed on the same episode."""
@@ -142,20 +147,22 @@ class RunSpec:
     kth: bool = True
     torch_threads: int = 1
     """Threads per worker for a torch predictor/policy (workers x threads <= cores)."""
+    policy_dir: str | None = None
+    """Folder of trained policies (``<dir>/<variant>/policy.zip``); None: the committed weights."""
 
 
 def run_job(ep: Episode, spec: RunSpec, cfg: Config = Config()) -> dict:
     """Run one episode in this process and write its files; returns the row."""
-    from .planners import make_planner, run_episode
+    from .planners import TRAINED, make_planner, run_episode
     from .predictors import make_predictor
     from .simulator import Simulator
 
-    if spec.predictor.startswith("ensemble"):
+    if spec.predictor.startswith("ensemble") or ep.method in TRAINED:
         import torch
         torch.set_num_threads(spec.torch_threads)
     m = _map(ep.map_id, spec.data_dir)
     sim = Simulator(m, make_predictor(spec.predictor, m), cfg)
-    planner = make_planner(ep.method)
+    planner = make_planner(ep.method, spec.policy_dir)
     t = time.perf_counter()
     summary = run_episode(sim, planner, ep.start, seed=ep.seed)
     row = {"method": ep.method, "predictor": spec.predictor, "map": ep.map_id,
@@ -211,7 +218,7 @@ def evaluate(episodes: Iterable[Episode], spec: RunSpec, cfg: Config = Config(),
     done = finished(out)
     todo = [e for e in episodes if e.key not in done]
     run = asdict(spec)
-    for key in ("out_dir", "data_dir"):  # paths inside the repository are recorded relative to it
+    for key in ("out_dir", "data_dir", "policy_dir"):  # paths inside the repository are recorded relative to it
         if run[key] and Path(run[key]).resolve().is_relative_to(REPO_ROOT):
             run[key] = str(Path(run[key]).resolve().relative_to(REPO_ROOT))
     _atomic_write(out / "config.json", lambda tmp: Path(tmp).write_text(json.dumps(

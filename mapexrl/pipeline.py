@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -28,7 +29,17 @@ class Stage:
     under the quick profile and empty otherwise, ``{weights}`` the profile's weights root."""
     inputs: tuple[str, ...] = field(default_factory=tuple)
     """Extra files or folders whose content the stage depends on (the library is implied)."""
+    params: tuple[tuple[str, object], ...] = ()
+    """Extra papermill parameters of this stage (e.g. the SAC variant)."""
+    evaluates: bool = False
+    """The notebook runs episodes and takes ``reevaluate`` (``--reevaluate``)."""
 
+
+#: the committed weights the evaluation stages depend on (a retrained policy reruns them)
+TRAINED_WEIGHTS = ("weights/predictor/manifest.json", "weights/policies/mapexrl/policy.zip",
+                   "weights/policies/no_pred/policy.zip", "weights/policies/motion_primitive/policy.zip")
+#: where stages write; the disk each stage takes is the growth of these folders
+OUTPUT_ROOTS = ("weights", "results", "figures", "work")
 
 STAGES: tuple[Stage, ...] = (
     Stage("00_maps", "notebooks/00_maps.ipynb",
@@ -38,6 +49,25 @@ STAGES: tuple[Stage, ...] = (
           outputs=("{weights}/predictor/manifest.json", "figures/predictor_quality{suffix}.png",
                    "figures/predictor_loss{suffix}.png", "figures/predictor_gallery{suffix}.png",
                    "results/predictor/quality{suffix}.csv")),
+    Stage("02_train_mapexrl", "notebooks/02_train_mapexrl.ipynb",
+          outputs=("{weights}/policies/mapexrl/policy.zip", "figures/training_mapexrl{suffix}.png"),
+          params=(("variant", "mapexrl"),)),
+    Stage("02_train_no_pred", "notebooks/02_train_mapexrl.ipynb",
+          outputs=("{weights}/policies/no_pred/policy.zip", "figures/training_no_pred{suffix}.png"),
+          params=(("variant", "no_pred"),)),
+    Stage("03_train_motion_primitive", "notebooks/03_train_motion_primitive.ipynb",
+          outputs=("{weights}/policies/motion_primitive/policy.zip",
+                   "figures/training_motion_primitive{suffix}.png")),
+    Stage("04_evaluate", "notebooks/04_evaluate.ipynb",
+          outputs=("results/table2{suffix}/table2.md", "results/table2{suffix}/table2.csv",
+                   "results/table2{suffix}/table2.tex", "results/table2{suffix}/ranking.csv",
+                   "figures/iou_vs_distance{suffix}.png", "figures/trajectories_map2{suffix}.png"),
+          inputs=("mapexrl/data", *TRAINED_WEIGHTS), evaluates=True),
+    Stage("05_user_study", "notebooks/05_user_study.ipynb",
+          outputs=("results/user_study{suffix}/table1.md", "results/user_study{suffix}/table1.csv",
+                   "figures/user_study_map4{suffix}.png", "figures/user_study_interface{suffix}.png"),
+          inputs=("mapexrl/data", "results/user_study/sessions", *TRAINED_WEIGHTS),
+          evaluates=True),
 )
 
 
@@ -60,8 +90,29 @@ def _hash_paths(paths: list[Path]) -> str:
 
 
 def stage_stamp(stage: Stage, params: dict) -> str:
-    paths = [REPO_ROOT / stage.notebook, REPO_ROOT / "mapexrl"] + [REPO_ROOT / p for p in stage.inputs]
+    paths = [REPO_ROOT / stage.notebook, REPO_ROOT / "mapexrl"] + \
+        [REPO_ROOT / p for p in stage.inputs if (REPO_ROOT / p).exists()]
+    params = {**params, **dict(stage.params)}
     return hashlib.sha256((_hash_paths(paths) + json.dumps(params, sort_keys=True)).encode()).hexdigest()
+
+
+def _tree_bytes(roots=OUTPUT_ROOTS) -> int:
+    total = 0
+    for r in roots:
+        for dirpath, _, files in os.walk(REPO_ROOT / r):
+            for f in files:
+                try:
+                    total += os.path.getsize(os.path.join(dirpath, f))
+                except OSError:
+                    pass
+    return total
+
+
+def _record_timings(path: Path, timings: list[dict]) -> None:
+    """Merge this run's stage records into ``path`` (stages not run keep their last record)."""
+    old = json.loads(path.read_text()) if path.exists() else {}
+    old.update({t["stage"]: t for t in timings if t["status"] != "skipped"})
+    path.write_text(json.dumps(old, indent=1))
 
 
 def data_banner(data_dir: str | None) -> bool:
@@ -80,7 +131,13 @@ def data_banner(data_dir: str | None) -> bool:
 
 
 def run(profile: str = "paper", from_scratch: bool = False, data_dir: str | None = None,
-        stages: tuple[Stage, ...] = STAGES, out_dir: Path | None = None) -> int:
+        stages: tuple[Stage, ...] = STAGES, out_dir: Path | None = None,
+        reevaluate: bool = False, only: tuple[str, ...] = ()) -> int:
+    """Run the stages in order (``only``: just the stages whose names start with one of these).
+
+    ``reevaluate`` reruns the stages that run episodes, deleting their finished episodes first,
+    but retrains nothing: with the committed weights this regenerates every table and figure.
+    """
     import papermill as pm
 
     out_dir = Path(out_dir or REPO_ROOT / "results" / "notebooks")
@@ -89,23 +146,33 @@ def run(profile: str = "paper", from_scratch: bool = False, data_dir: str | None
     params = {"profile": profile, "data_dir": data_dir, "kth": kth}
     total = time.perf_counter()
     timings = []
+    if only:
+        stages = tuple(st for st in stages if st.name.startswith(tuple(only)))
+        if not stages:
+            print(f"no stage matches {', '.join(only)}", file=sys.stderr)
+            return 2
     for stage in stages:
         suffix = "_quick" if profile == "quick" else ""
         stamp_file = out_dir / f"{stage.name}{suffix}.stamp"
         stamp = stage_stamp(stage, params)
         outputs = stage_outputs(stage, profile)
         done = all((REPO_ROOT / o).exists() for o in outputs)
-        if not from_scratch and done and stamp_file.exists() and stamp_file.read_text() == stamp:
+        forced = reevaluate and stage.evaluates
+        if not from_scratch and not forced and done and stamp_file.exists() \
+                and stamp_file.read_text() == stamp:
             print(f"[{stage.name}] up to date, skipped")
-            timings.append((stage.name, "skipped"))
+            timings.append({"stage": stage.name, "status": "skipped"})
             continue
+        disk0 = _tree_bytes()
         print(f"[{stage.name}] running {stage.notebook} (profile {profile})", flush=True)
         t = time.perf_counter()
-        executed = out_dir / f"{Path(stage.notebook).stem}{suffix}.ipynb"
+        executed = out_dir / f"{stage.name}{suffix}.ipynb"
         try:
             pm.execute_notebook(str(REPO_ROOT / stage.notebook), str(executed),
                                 parameters={"profile": profile, "data_dir": data_dir,
-                                            **({"from_scratch": True} if from_scratch else {})},
+                                            **dict(stage.params),
+                                            **({"from_scratch": True} if from_scratch else {}),
+                                            **({"reevaluate": True} if forced else {})},
                                 cwd=str(REPO_ROOT / "notebooks"), progress_bar=False,
                                 kernel_name="python3")
         except Exception as exc:  # papermill wraps the cell's error; say where to look
@@ -120,10 +187,15 @@ def run(profile: str = "paper", from_scratch: bool = False, data_dir: str | None
             return 1
         stamp_file.write_text(stamp)
         dt = time.perf_counter() - t
-        timings.append((stage.name, f"{dt:.1f} s"))
+        timings.append({"stage": stage.name, "status": "ran", "seconds": round(dt, 1),
+                        "disk_mb": round((_tree_bytes() - disk0) / 2 ** 20, 1),
+                        "profile": profile, "from_scratch": from_scratch,
+                        "reevaluate": bool(forced), "finished": time.strftime("%Y-%m-%d %H:%M:%S")})
         print(f"[{stage.name}] done in {dt:.1f} s")
-    print("\nstage timings: " + ", ".join(f"{n} {t}" for n, t in timings)
-          + f"; total {time.perf_counter() - total:.1f} s")
+        _record_timings(out_dir / f"timings{suffix}.json", timings)
+    print("\nstage timings: " + ", ".join(
+        f"{t['stage']} {'skipped' if t['status'] == 'skipped' else str(t['seconds']) + ' s'}"
+        for t in timings) + f"; total {time.perf_counter() - total:.1f} s")
     return 0
 
 
@@ -131,9 +203,14 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m mapexrl.pipeline", description=__doc__)
     ap.add_argument("--profile", choices=("quick", "paper"), default="paper")
     ap.add_argument("--from-scratch", action="store_true", help="rerun every stage")
+    ap.add_argument("--reevaluate", action="store_true",
+                    help="rerun the evaluation stages from no finished episode (no retraining)")
+    ap.add_argument("--only", action="append", default=[], metavar="STAGE",
+                    help="run only the stages whose names start with this (repeatable)")
     ap.add_argument("--data", default=None, help="folder of maps in MapEx format")
     args = ap.parse_args(argv)
-    return run(args.profile, args.from_scratch, args.data)
+    return run(args.profile, args.from_scratch, args.data, reevaluate=args.reevaluate,
+               only=tuple(args.only))
 
 
 if __name__ == "__main__":

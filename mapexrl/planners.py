@@ -8,6 +8,8 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from typing import Callable
 
+from pathlib import Path
+
 import numpy as np
 
 from .simulator import Decision, Simulator
@@ -98,23 +100,29 @@ PLANNERS: dict[str, Callable[[], Planner]] = {
 }
 
 
-def _policy(cls_name: str):
-    """Lazy factory of a trained policy (importing SB3/torch only when asked for)."""
-    def make():
+def _policy(cls_name: str, variant: str):
+    """Lazy factory of a trained policy (importing SB3/torch only when asked for); with
+    ``policy_dir`` it loads ``<policy_dir>/<variant>/policy.zip`` instead of the committed one."""
+    def make(policy_dir=None):
         from . import policies
-        return getattr(policies, cls_name)()
+        path = Path(policy_dir) / variant / "policy.zip" if policy_dir else None
+        return getattr(policies, cls_name)(path)
     make.__name__ = cls_name
     return make
 
 
 #: trained policies, loaded from their committed weights (mapexrl.policies)
-PLANNERS.update({"mapexrl": _policy("SACFrontierPlanner"), "no_pred": _policy("NoPredPlanner"),
-                 "motion_primitive": _policy("MotionPrimitivePolicy")})
+TRAINED = ("mapexrl", "no_pred", "motion_primitive")
+PLANNERS.update({"mapexrl": _policy("SACFrontierPlanner", "mapexrl"),
+                 "no_pred": _policy("NoPredPlanner", "no_pred"),
+                 "motion_primitive": _policy("MotionPrimitivePolicy", "motion_primitive")})
 
 
-def make_planner(name: str) -> Planner:
+def make_planner(name: str, policy_dir=None) -> Planner:
     """The planner registered as ``name``, or ``"package.module:ClassName"`` for a planner of
-    your own (a :class:`Planner` subclass constructible without arguments)."""
+    your own (a :class:`Planner` subclass constructible without arguments). ``policy_dir``: a
+    folder of trained policies (``<dir>/<variant>/policy.zip``) to use instead of the committed
+    weights (e.g. those of the quick profile)."""
     if ":" in name:
         import importlib
         module, _, attr = name.partition(":")
@@ -125,6 +133,8 @@ def make_planner(name: str) -> Planner:
         if not (isinstance(cls, type) and issubclass(cls, Planner)):
             raise ValueError(f"{name!r} is not a mapexrl.planners.Planner subclass")
         return cls()
+    if name in TRAINED and policy_dir is not None:
+        return PLANNERS[name](policy_dir)
     try:
         return PLANNERS[name]()
     except KeyError:

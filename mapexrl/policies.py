@@ -291,8 +291,11 @@ class MotionPrimitivePolicy(Planner):
     name = "motion_primitive"
     default_path = WEIGHTS_ROOT / "motion_primitive" / "policy.zip"
 
-    def __init__(self, path: str | Path | None = None):
+    def __init__(self, path: str | Path | None = None, deterministic: bool = False):
         from stable_baselines3 import PPO
+        #: sample the moves (seeded per episode) rather than take the most likely one: the
+        #: argmax policy walks into a wall and stays there (docs/deviations.md)
+        self.deterministic = deterministic
         path = Path(path or self.default_path)
         if not path.exists():
             raise FileNotFoundError(f"{path}: no trained policy; train it with "
@@ -307,10 +310,11 @@ class MotionPrimitivePolicy(Planner):
         from .observation import robot_image
         sim.reset(start)
         budget = sim.cfg.episode.budget_steps
+        torch.manual_seed(0 if seed is None else int(seed))
         while not sim.done:
             obs = {"map": robot_image(sim.observed, sim.pose),
                    "budget": np.float32([sim.remaining_budget / budget])}
-            action, _ = self.model.predict(obs, deterministic=True)
+            action, _ = self.model.predict(obs, deterministic=self.deterministic)
             dr, dc = MOVES[int(action)]
             sim.move(int(dr), int(dc))
             if sim.remaining_budget <= 0 or sim.steps % CHECK_EVERY == 0:

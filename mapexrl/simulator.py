@@ -222,8 +222,13 @@ class Simulator:
         self.final_iou = self.evaluate_iou() if iou is None else iou
 
     # --- decisions and driving -------------------------------------------------------------
-    def _evaluate_state(self) -> Decision | None:
-        """Predict, evaluate the IoU, check termination; the Decision when the episode goes on."""
+    def _evaluate_state(self, require_reachable: bool = True) -> Decision | None:
+        """Predict, evaluate the IoU, check termination; the Decision when the episode goes on.
+
+        ``require_reachable=False`` (motion primitives) ends the episode for want of frontiers
+        only when the observed map has none at all: a robot moved by compass steps may stand
+        inside the planner's wall inflation, from where no frontier is "reachable" although the
+        next move can take it out."""
         mean, variance = self.predict()
         iou = self.evaluate_iou(mean)
         if self.remaining_budget <= 0:
@@ -233,7 +238,7 @@ class Simulator:
             self._end(END_IOU, iou)
             return None
         d = Decision(self, mean, variance, iou)
-        if not d.candidate.any():
+        if not (d.candidate.any() if require_reachable else len(d)):
             self._end(END_NO_FRONTIER, iou)
             return None
         return d
@@ -348,7 +353,7 @@ class Simulator:
         """Evaluate the IoU and the frontiers now (the motion-primitive loop has no decisions);
         ends the episode when a termination condition holds. Returns ``self.done``."""
         if not self.done:
-            self._evaluate_state()
+            self._evaluate_state(require_reachable=False)
         return self.done
 
     # --- results ---------------------------------------------------------------------------

@@ -233,3 +233,20 @@ def markdown_table1(summary: pd.DataFrame) -> str:
                 name += " (not run)"
             lines.append(f"| {name} | " + " | ".join(cells(row)) + " |")
     return "\n".join(lines) + "\n"
+
+
+def ranking(summary: pd.DataFrame) -> pd.DataFrame:
+    """Methods by combined reward, ours beside the paper's ranking of the same methods."""
+    names = paper_results()["method_names"]
+    comb = summary[(summary.metric == "reward") & (summary["map"] == COMBINED)]
+    ours = comb.sort_values("mean", ascending=False)
+    paper = paper_results()["table2"]
+    theirs = sorted((m for m in ours["method"] if m in paper),
+                    key=lambda m: -paper[m][COMBINED][0])
+    out = []
+    for i, r in enumerate(ours.itertuples()):
+        p = theirs[i] if i < len(theirs) else None
+        out.append({"rank": i + 1, "ours": names.get(r.method, r.method), "our reward": r.mean,
+                    "paper": names.get(p, "") if p else "",
+                    "paper reward": paper[p][COMBINED][0] if p else np.nan})
+    return pd.DataFrame(out)

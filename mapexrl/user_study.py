@@ -12,7 +12,8 @@
   ``results/user_study/sessions/``; :func:`load_sessions` reads them back as Table I rows.
 * :func:`draw_study_view`: the paper's Fig. 2 (predicted map above, observed map with orange
   frontiers below). :class:`StudyApp` wraps a session in ipywidgets for JupyterLab.
-* :func:`run_policy_rows`: MapEx or MapExRL on the study starts, scored with the study reward.
+* :func:`study_episodes` / :func:`table1_rows`: MapEx or MapExRL on the study starts through
+  the evaluation runner, scored with the study reward.
 """
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ import time
 from datetime import datetime, timezone
 from importlib import resources
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 
@@ -241,36 +242,30 @@ def load_sessions(folder: str | Path = SESSIONS_DIR):
                                        "file"])
 
 
-def run_policy_rows(method: str, maps_: Sequence[tuple[Map, str]], starts: dict, make_predictor,
-                    cfg: Config = Config(), on_episode: Callable | None = None):
-    """Run ``method`` (a planner name) from every study start; rows for Table I.
+#: Table I's name of each start set
+SET_LABEL = {"rounds_1_2": "R1&2", "round_3": "R3"}
 
-    A deterministic method plays each start once, so its rounds-1&2 row has one episode per
-    start (the paper's MapEx rows likewise). Returns a DataFrame (row, map, start, reward, ...)
-    and the episode logs {(set, map id, i): (summary, trajectory)}.
-    """
-    import pandas as pd
-    from .planners import make_planner, run_episode
 
-    rows, logs = [], {}
-    planner = make_planner(method)
-    label = {"rounds_1_2": "R1&2", "round_3": "R3"}
-    for set_name in ("rounds_1_2", "round_3"):
-        for m, map_label in maps_:
-            sim = Simulator(m, make_predictor(m), cfg)
-            for i, start in enumerate(starts[set_name][m.map_id]):
-                summary = run_episode(sim, planner, start, seed=i)
-                rows.append({"row": f"{method} {label[set_name]}", "method": method,
-                             "set": set_name, "map": map_label, "map_id": m.map_id, "start_index": i,
-                             "start_row": int(start[0]), "start_col": int(start[1]),
-                             "reward_user_study": summary["reward_user_study"],
-                             "final_iou": summary["final_iou"],
-                             "remaining_budget": summary["remaining_budget"],
-                             "end_reason": summary["end_reason"]})
-                logs[(set_name, m.map_id, i)] = (summary, np.asarray(sim.log.trajectory))
-                if on_episode is not None:
-                    on_episode()
-    return pd.DataFrame(rows), logs
+def study_episodes(methods: Sequence[str], starts: dict, seed: int = STUDY_SEED) -> dict:
+    """{set name: [evaluation Episode]} for ``methods`` from the study starts: run them with
+    :func:`mapexrl.evaluation.evaluate` (one episodes folder per set). A deterministic method
+    plays each start once, as the paper's MapEx rows do."""
+    from .evaluation import episodes_for
+    return {name: episodes_for(methods, starts[name], seed=seed) for name in SET_LABEL}
+
+
+def table1_rows(rows, set_name: str, labels: dict[str, str]):
+    """Evaluation rows of one start set as Table I rows: ``row`` = "<method> R1&2" or
+    "<method> R3", ``map`` = the map's label (e.g. "Map 4")."""
+    out = rows[["method", "map", "start_index", "reward_user_study", "final_iou",
+                "remaining_budget", "end_reason"]].copy()
+    from .evaluation import row_key
+    out["key"] = [row_key(r) for r in out.itertuples()]
+    out["map_id"] = out["map"]
+    out["map"] = out["map_id"].map(lambda m: labels.get(m, m))
+    out["row"] = out["method"] + " " + SET_LABEL[set_name]
+    out["set"] = set_name
+    return out.reset_index(drop=True)
 
 
 # --- drawing and the widget -----------------------------------------------------------------

@@ -115,3 +115,84 @@ def draw_episode(ax, observed: np.ndarray, trajectory=None, frontiers=None, goal
         ax.set_title(title, fontsize=9)
     ax.set_xticks([])
     ax.set_yticks([])
+
+
+# --- evaluation figures ---------------------------------------------------------------------
+METHOD_COLOURS = {"mapexrl": "tab:red", "mapex": "tab:blue", "no_pred": "tab:orange",
+                  "random": "tab:green", "nearest": "tab:purple", "motion_primitive": "tab:brown"}
+
+
+def iou_at_distance(iou_curve: np.ndarray, grid_m: np.ndarray) -> np.ndarray:
+    """IoU of one episode at each distance of ``grid_m``: the latest evaluation at or before
+    that distance (the IoU stays at its final value once the episode has ended; before the first
+    evaluation it is the first one)."""
+    c = np.asarray(iou_curve, dtype=np.float64).reshape(-1, 3)
+    if not len(c):
+        return np.full(len(grid_m), np.nan)
+    idx = np.searchsorted(c[:, 1], grid_m, side="right") - 1
+    return c[np.clip(idx, 0, len(c) - 1), 2]
+
+
+def iou_distance_table(rows, load_episode, grid_m: np.ndarray):
+    """Mean IoU over the starts, per (method, map) and distance: a DataFrame indexed by distance
+    with a (method, map) column MultiIndex. ``load_episode(key)`` returns an episode's arrays."""
+    import pandas as pd
+    cols = {}
+    for (method, map_id), g in rows.groupby(["method", "map"], sort=False):
+        curves = [iou_at_distance(load_episode(k)["iou_curve"], grid_m) for k in g["key"]]
+        cols[(method, map_id)] = np.nanmean(np.stack(curves), axis=0)
+    df = pd.DataFrame(cols, index=pd.Index(grid_m, name="distance_m"))
+    df.columns = pd.MultiIndex.from_tuples(df.columns, names=["method", "map"])
+    return df
+
+
+def draw_iou_vs_distance(table, path: str | Path, labels: dict[str, str] | None = None,
+                         names: dict[str, str] | None = None) -> Path:
+    """One panel per map: mean IoU against distance travelled, one line per method."""
+    labels, names = labels or {}, names or {}
+    maps_ = list(dict.fromkeys(table.columns.get_level_values("map")))
+    ncols = min(3, len(maps_))
+    nrows = int(np.ceil(len(maps_) / ncols))
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.2 * nrows), squeeze=False)
+    for ax in axes.ravel()[len(maps_):]:
+        ax.axis("off")
+    for ax, map_id in zip(axes.ravel(), maps_):
+        for method in dict.fromkeys(table.columns.get_level_values("method")):
+            if (method, map_id) in table.columns:
+                ax.plot(table.index, table[(method, map_id)], color=METHOD_COLOURS.get(method),
+                        label=names.get(method, method), lw=1.4)
+        ax.set_title(labels.get(map_id, map_id), fontsize=9)
+        ax.set_xlabel("distance travelled (m)")
+        ax.set_ylabel("IoU (mean over starts)")
+        ax.set_ylim(0, 1)
+        ax.grid(alpha=0.3)
+    axes.ravel()[0].legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    return save(fig, path)
+
+
+def draw_trajectories(m: Map, items: Sequence[tuple[str, np.ndarray]], path: str | Path,
+                      ncols: int = 3, colours: Sequence[str] | None = None) -> Path:
+    """One panel per (title, trajectory) on the ground-truth map (the paper's Figs. 4 and 6);
+    the red dot marks the start. With ``ncols=1`` and ``colours``, all on one panel instead."""
+    h, w = m.size_m
+    overlay = colours is not None
+    n = 1 if overlay else len(items)
+    ncols = min(ncols, n)
+    nrows = int(np.ceil(n / ncols))
+    fig, axes = plt.subplots(nrows, ncols, figsize=(5.0 * ncols, 5.0 * ncols * h / w * nrows / ncols
+                                                    + 0.5 * nrows), squeeze=False)
+    for ax in axes.ravel()[n:]:
+        ax.axis("off")
+    for i, (title, traj) in enumerate(items):
+        ax = axes.ravel()[0 if overlay else i]
+        if overlay and i == 0 or not overlay:
+            draw_map(ax, m, "" if overlay else title)
+        t = (np.asarray(traj, dtype=float).reshape(-1, 2) + 0.5) * m.resolution_m
+        ax.plot(t[:, 1], t[:, 0], color=colours[i] if overlay else "tab:blue", lw=1.3,
+                label=title if overlay else None)
+        ax.plot(t[0, 1], t[0, 0], "o", color="red", ms=6, zorder=5)
+    if overlay:
+        axes[0, 0].legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    return save(fig, path)

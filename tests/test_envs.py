@@ -112,3 +112,24 @@ def test_motion_collision_penalty(small_map):
     else:
         pytest.fail("never collided")
     assert len(MOVES) == 8
+
+
+def test_motion_env_does_not_end_when_the_robot_hugs_a_wall():
+    """A compass-stepping robot inside the planner's wall inflation sees no *reachable* frontier;
+    that must not end the episode (it did, and PPO learned to end episodes that way)."""
+    from .conftest import corridor_map
+    m, start = corridor_map()
+    env = MotionPrimitiveEnv(maps=[m], predictor="observed")
+    env.reset(seed=0, options={"start": start})
+    south = int(np.flatnonzero((MOVES[:, 0] > 0) & (MOVES[:, 1] == 0))[0])
+    west = int(np.flatnonzero((MOVES[:, 0] == 0) & (MOVES[:, 1] < 0))[0])
+    for a in [south] * 2 + [west] * 28:  # into the corridor's bottom-left corner, and stay
+        _, _, term, _, _ = env.step(a)
+        assert not term, env.sim.end_reason
+    assert env.sim.pose == (m.shape[0] - 2, 1)  # in the corner, inside the wall inflation
+
+
+def test_env_accepts_a_predictor_name(small_map):
+    env = FrontierExplorationEnv(maps=[small_map], predictor="observed")
+    obs, _ = env.reset(seed=1)
+    assert obs["map"].shape == (1, 128, 128)

@@ -37,7 +37,7 @@ def test_stage_runs_then_skips_then_reruns(tiny_stage, tmp_path, monkeypatch):
     assert second != first  # the library changed: rerun
     assert pipeline.run(stages=(tiny_stage,), from_scratch=True, out_dir=tmp_path / "runs") == 0
     assert out.read_text() != second  # --from-scratch: rerun
-    assert (tmp_path / "runs" / "nb.ipynb").exists()
+    assert (tmp_path / "runs" / "tiny.ipynb").exists()
 
 
 def test_failing_stage_reports_and_stops(tiny_stage, tmp_path, monkeypatch, capsys):

@@ -83,9 +83,10 @@ def test_same_seed_same_first_actions(small_map, tmp_path):
                 seen.append(np.array(self.locals["actions"]).copy())
                 return True
 
-        model.learn(total_timesteps=40, callback=Record())
+        model.learn(total_timesteps=200, callback=Record())
         actions.append(np.concatenate(seen))
-    assert len(actions[0]) == 40 and np.array_equal(actions[0], actions[1])
+    # the first 200 actions, 190 of them after gradient updates began, bit for bit
+    assert len(actions[0]) == 200 and np.array_equal(actions[0], actions[1])
 
 
 def test_resume_after_kill_9(tmp_path):
@@ -116,8 +117,13 @@ def test_ppo_smoke(small_map, tmp_path):
     sim = Simulator(small_map, ObservedOnlyPredictor())
     from mapexrl.config import Config, EpisodeConfig
     sim = Simulator(small_map, ObservedOnlyPredictor(), Config(episode=EpisodeConfig(budget_steps=30)))
-    s = run_episode(sim, planner, sample_starts(small_map, 1, seed=0)[0])
+    start = sample_starts(small_map, 1, seed=0)[0]
+    s = run_episode(sim, planner, start, seed=3)
     assert s["steps"] == 30 and s["end_reason"] in ("budget", "iou", "no_frontier")
+    # sampled moves, seeded per episode: the same seed replays the same episode
+    traj = list(sim.log.trajectory)
+    run_episode(sim, planner, start, seed=3)
+    assert list(sim.log.trajectory) == traj
 
 
 def test_missing_policy_is_a_clear_error(tmp_path):

@@ -105,16 +105,18 @@ def test_load_sessions_names_a_bad_file(tmp_path):
     assert len(us.load_sessions(tmp_path / "none")) == 0
 
 
-def test_run_policy_rows_scores_with_the_study_reward():
+def test_study_episodes_and_table1_rows():
     m, start = corridor_map()
-    starts = {"rounds_1_2": {m.map_id: np.array([start])}, "round_3": {m.map_id: np.array([start])}}
-    rows, logs = us.run_policy_rows("nearest", [(m, "Map 1")], starts, lambda _m: ObservedOnlyPredictor())
-    assert list(rows["row"]) == ["nearest R1&2", "nearest R3"]
-    r = rows.iloc[0]
-    assert math.isclose(r.reward_user_study, r.final_iou * 1000 + r.remaining_budget)
-    # deterministic planner, same start: same result in both sets
-    assert rows.reward_user_study.iloc[0] == rows.reward_user_study.iloc[1]
-    assert len(logs) == 2
+    starts = {"rounds_1_2": {m.map_id: np.array([start, start])}, "round_3": {m.map_id: np.array([start])}}
+    eps = us.study_episodes(["mapex", "nearest"], starts)
+    assert [len(v) for v in eps.values()] == [4, 2]
+    rows = pd.DataFrame({"method": ["mapex", "nearest"], "map": [m.map_id] * 2, "start_index": [0, 0],
+                         "reward_user_study": [900.0, 800.0], "final_iou": [0.8, 0.7],
+                         "remaining_budget": [100, 100], "end_reason": ["iou", "budget"]})
+    t = us.table1_rows(rows, "round_3", {m.map_id: "Map 4"})
+    assert list(t["row"]) == ["mapex R3", "nearest R3"] and set(t["map"]) == {"Map 4"}
+    s = tables.summarise_table1(t).set_index(["row", "map"])
+    assert s.loc[("mapex R3", "Map 4")]["paper_mean"] == 875
 
 
 def test_study_view_figure(tmp_path):

@@ -27,6 +27,9 @@ def make_predictor(spec: PredictorSpec, m: Map) -> Predictor:
         return ObservedOnlyPredictor()
     if isinstance(spec, Predictor):
         return spec
+    if isinstance(spec, str):  # a name of mapexrl.predictors.PREDICTORS, or "ensemble:DIR"
+        from ..predictors import make_predictor as by_name
+        return by_name(spec, m)
     return spec(m)
 
 

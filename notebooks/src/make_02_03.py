@@ -1,0 +1,103 @@
+import nbformat as nbf
+
+
+def params_cell(text):
+    c = nbf.v4.new_code_cell(text)
+    c.metadata["tags"] = ["parameters"]
+    return c
+
+
+def write(cells, path):
+    nb = nbf.v4.new_notebook()
+    nb.cells = cells
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    nb.metadata["language_info"] = {"name": "python"}
+    nbf.write(nb, path)
+
+
+curve = '''import matplotlib
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+from mapexrl.viz import save
+
+mon = pd.read_csv(out_dir / "monitor.monitor.csv", skiprows=1)
+fig, ax = plt.subplots(figsize=(6, 3.5))
+ax.plot(mon.index + 1, mon.r, ".", alpha=0.3, label="episode reward")
+ax.plot(mon.index + 1, mon.r.rolling(20, min_periods=1).mean(), label="mean of the last 20")
+ax.set_xlabel("training episode")
+ax.set_ylabel(REWARD_LABEL)
+ax.set_title(TITLE, fontsize=9)
+ax.grid(alpha=0.3)
+ax.legend(fontsize=8)
+path = save(fig, fig_dir / f"{FIG_NAME}{'_quick' if quick else ''}.png")
+display(Image(filename=str(path)))
+print(f"{len(mon)} episodes, last-20 mean reward {mon.r.tail(20).mean():.1f}")'''
+
+write([
+    nbf.v4.new_markdown_cell("""# 02 · Train MapExRL (SAC) or the No-Pred ablation
+
+SAC from Stable-Baselines3 with the paper's hyper-parameters (SPEC §8) on the frontier environment of the training maps, random starts, B = 500. `variant="mapexrl"` uses the ensemble's predicted map and prediction scores; `variant="no_pred"` the observed map and no prediction scores. Checkpoints (with the replay buffer) every 500 decisions; rerunning resumes. TensorBoard and CSV logs go to the run folder."""),
+    params_cell('''# Parameters (papermill)
+variant = "mapexrl"  # mapexrl or no_pred
+profile = "paper"  # quick or paper
+seed = 0  # seed of SAC and of the environment
+out_dir = None  # run folder (None: weights/policies/<variant>, or work/quick/policies/<variant> for quick)
+data_dir = None  # folder of maps in MapEx format (None: MAPEXRL_DATA, else the shared KTH folder)
+fig_dir = None  # folder for figures (None: the repository figures folder)
+from_scratch = False  # delete the run folder first'''),
+    nbf.v4.new_code_cell('''import shutil
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import pandas as pd
+from IPython.display import Image, display
+
+from mapexrl import policies
+from mapexrl.config import REPO_ROOT
+
+quick = profile == "quick"
+out_dir = Path(out_dir or (REPO_ROOT / "work" / "quick" / "policies" / variant if quick else policies.WEIGHTS_ROOT / variant))
+fig_dir = Path(fig_dir or REPO_ROOT / "figures")
+if from_scratch and out_dir.exists():
+    shutil.rmtree(out_dir)
+cfg = replace(policies.PROFILES["sac"][profile], seed=seed)
+t = time.perf_counter()
+policies.train_sac(out_dir, variant=variant, cfg=cfg, data_dir=data_dir)
+print(f"this run: {time.perf_counter() - t:.1f} s; weights in {out_dir}")'''),
+    nbf.v4.new_code_cell('REWARD_LABEL = "reward (paper form)"\nTITLE = f"SAC training, {variant}"\nFIG_NAME = f"training_{variant}"\n' + curve),
+], "notebooks/02_train_mapexrl.ipynb")
+
+write([
+    nbf.v4.new_markdown_cell("""# 03 · Train the RL Motion Primitive baseline (PPO)
+
+PPO from Stable-Baselines3 on the motion-primitive environment (8 compass moves of 0.6 m; reward for newly observed cells, penalty on collisions), the same number of environment steps as SAC's decision steps. Checkpoints every 1000 steps; rerunning resumes."""),
+    params_cell('''# Parameters (papermill)
+profile = "paper"  # quick or paper
+seed = 0  # seed of PPO and of the environment
+out_dir = None  # run folder (None: weights/policies/motion_primitive, or under work/quick for quick)
+data_dir = None  # folder of maps in MapEx format (None: MAPEXRL_DATA, else the shared KTH folder)
+fig_dir = None  # folder for figures (None: the repository figures folder)
+from_scratch = False  # delete the run folder first'''),
+    nbf.v4.new_code_cell('''import shutil
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import pandas as pd
+from IPython.display import Image, display
+
+from mapexrl import policies
+from mapexrl.config import REPO_ROOT
+
+quick = profile == "quick"
+out_dir = Path(out_dir or (REPO_ROOT / "work" / "quick" / "policies" / "motion_primitive" if quick else policies.WEIGHTS_ROOT / "motion_primitive"))
+fig_dir = Path(fig_dir or REPO_ROOT / "figures")
+if from_scratch and out_dir.exists():
+    shutil.rmtree(out_dir)
+cfg = replace(policies.PROFILES["ppo"][profile], seed=seed)
+t = time.perf_counter()
+policies.train_ppo(out_dir, cfg=cfg, data_dir=data_dir)
+print(f"this run: {time.perf_counter() - t:.1f} s; weights in {out_dir}")'''),
+    nbf.v4.new_code_cell('REWARD_LABEL = "shaping reward (new cells - collisions)"\nTITLE = "PPO training, motion primitives"\nFIG_NAME = "training_motion_primitive"\n' + curve),
+], "notebooks/03_train_motion_primitive.ipynb")
