@@ -118,6 +118,16 @@ PLANNERS.update({"mapexrl": _policy("SACFrontierPlanner", "mapexrl"),
                  "motion_primitive": _policy("MotionPrimitivePolicy", "motion_primitive")})
 
 
+def missing_policy(name: str, policy_dir=None) -> Path | None:
+    """For a trained method whose weights file is absent, that file's path; None otherwise."""
+    if name not in TRAINED:
+        return None
+    from .config import REPO_ROOT
+    root = Path(policy_dir) if policy_dir else REPO_ROOT / "weights" / "policies"
+    path = root / name / "policy.zip"
+    return None if path.exists() else path
+
+
 def make_planner(name: str, policy_dir=None) -> Planner:
     """The planner registered as ``name``, or ``"package.module:ClassName"`` for a planner of
     your own (a :class:`Planner` subclass constructible without arguments). ``policy_dir``: a

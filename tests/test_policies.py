@@ -129,3 +129,12 @@ def test_ppo_smoke(small_map, tmp_path):
 def test_missing_policy_is_a_clear_error(tmp_path):
     with pytest.raises(FileNotFoundError, match="no trained policy"):
         policies.SACFrontierPlanner(tmp_path / "nope.zip")
+
+
+def test_missing_policy_names_the_file(tmp_path):
+    from mapexrl.planners import missing_policy
+    assert missing_policy("mapex", tmp_path) is None
+    assert missing_policy("no_pred", tmp_path) == tmp_path / "no_pred" / "policy.zip"
+    (tmp_path / "no_pred").mkdir()
+    (tmp_path / "no_pred" / "policy.zip").write_bytes(b"x")
+    assert missing_policy("no_pred", tmp_path) is None

@@ -63,6 +63,11 @@ display(Markdown(f"**Maps:** {'KTH floor plans' if test.kth else '**GENERATED fl
     nbf.v4.new_markdown_cell("## Run the episodes"),
     nbf.v4.new_code_cell('''if (reevaluate or from_scratch) and eval_dir.exists():
     shutil.rmtree(eval_dir)
+from mapexrl.planners import missing_policy
+untrained = {m: missing_policy(m, policy_dir) for m in methods if missing_policy(m, policy_dir)}
+for m, path in untrained.items():
+    print(f"WARNING: {m} is left out: no trained policy at {path} (train it with notebook 02/03)")
+methods = [m for m in methods if m not in untrained]
 starts = evaluation.load_eval_starts(test.maps, n_starts)
 seed_ = evaluation.STARTS_SEED if episode_seed is None else episode_seed
 episodes = evaluation.episodes_for(methods, starts, seed=seed_)
@@ -96,6 +101,10 @@ rank.to_csv(table_dir / "ranking.csv", index=False)
     f"results/notebooks/04_evaluate{sfx}.ipynb\\nepisodes: {eval_dir.relative_to(REPO_ROOT) if eval_dir.is_relative_to(REPO_ROOT) else eval_dir} "
     f"(config.json there), predictor {pred_label}, policies {policy_dir or 'weights/policies'}\\n"
     f"wall time of the evaluation call: {wall:.1f} s\\ncode version: {spec.code_version}\\n")
+if untrained:
+    note = ("\n\nNot in this table (no trained policy yet): "
+            + ", ".join(names.get(m, m) for m in untrained) + ".\n")
+    paths["md"].write_text(paths["md"].read_text() + note)
 display(Markdown(paths["md"].read_text()))
 display(Markdown("**Ranking by combined reward** (ours beside the paper's)\\n\\n" + tables.df_to_markdown(rank, digits=0, index=False)))'''),
     nbf.v4.new_markdown_cell("## IoU versus distance travelled"),

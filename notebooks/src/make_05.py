@@ -51,6 +51,10 @@ weights = REPO_ROOT / "work" / "quick" if quick else REPO_ROOT / "weights"
 predictor = f"ensemble:{weights / 'predictor'}" if quick else "ensemble"
 policy_dir = str(weights / "policies") if quick else None
 methods = [m.strip() for m in methods.split(",") if m.strip()]
+from mapexrl.planners import missing_policy
+for m in [m for m in methods if missing_policy(m, policy_dir)]:
+    print(f"WARNING: {m} is left out: no trained policy at {missing_policy(m, policy_dir)}")
+methods = [m for m in methods if not missing_policy(m, policy_dir)]
 n = starts_per_set or (1 if quick else us.GROUPS)
 test = maps_for("test", data_dir)
 smaps = us.study_maps(test.maps)
