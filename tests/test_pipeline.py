@@ -44,3 +44,28 @@ def test_failing_stage_reports_and_stops(tiny_stage, tmp_path, monkeypatch, caps
     monkeypatch.setattr(pipeline, "stage_outputs", lambda st, profile: ["never_written.txt"])
     assert pipeline.run(stages=(tiny_stage,), out_dir=tmp_path / "runs") == 1
     assert "FAILED" in capsys.readouterr().err
+
+
+def test_every_notebook_cell_compiles():
+    """A syntax error in a notebook shows up here, not after minutes of a pipeline run."""
+    for nb_path in sorted((REPO_ROOT / "notebooks").glob("*.ipynb")):
+        nb = nbformat.read(nb_path, as_version=4)
+        for i, cell in enumerate(nb.cells):
+            if cell.cell_type == "code":
+                compile(cell.source, f"{nb_path.name} cell {i}", "exec")
+
+
+def test_notebooks_match_their_sources():
+    """notebooks/src/make_*.py writes the notebooks; an edit by hand would be lost."""
+    import subprocess
+    import sys
+    import tempfile
+    import shutil
+    with tempfile.TemporaryDirectory() as tmp:
+        shutil.copytree(REPO_ROOT / "notebooks" / "src", f"{tmp}/notebooks/src")
+        for script in sorted((REPO_ROOT / "notebooks" / "src").glob("make_*.py")):
+            subprocess.run([sys.executable, str(script)], cwd=tmp, check=True)
+        for nb_path in sorted((REPO_ROOT / "notebooks").glob("*.ipynb")):
+            made = nbformat.read(f"{tmp}/notebooks/{nb_path.name}", as_version=4)
+            have = nbformat.read(nb_path, as_version=4)
+            assert [c.source for c in made.cells] == [c.source for c in have.cells], nb_path.name

@@ -102,8 +102,8 @@ rank.to_csv(table_dir / "ranking.csv", index=False)
     f"(config.json there), predictor {pred_label}, policies {policy_dir or 'weights/policies'}\\n"
     f"wall time of the evaluation call: {wall:.1f} s\\ncode version: {spec.code_version}\\n")
 if untrained:
-    note = ("\n\nNot in this table (no trained policy yet): "
-            + ", ".join(names.get(m, m) for m in untrained) + ".\n")
+    note = ("\\n\\nNot in this table (no trained policy yet): "
+            + ", ".join(names.get(m, m) for m in untrained) + ".\\n")
     paths["md"].write_text(paths["md"].read_text() + note)
 display(Markdown(paths["md"].read_text()))
 display(Markdown("**Ranking by combined reward** (ours beside the paper's)\\n\\n" + tables.df_to_markdown(rank, digits=0, index=False)))'''),
