@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # mapexrl: one command for the main job, one for the tests.
 #
-#   ./reproduce.sh [--profile paper|quick] [--from-scratch | --reevaluate] [--only STAGE]
+#   ./reproduce.sh [--profile paper|quick] [--from-scratch | --reevaluate] [--no-train] [--only STAGE]
 #                                                             run the pipeline (notebooks in order)
 #   ./reproduce.sh test [pytest args]                         run the test suite
 #   ./reproduce.sh bench [--quick]                            run the benchmarks
@@ -41,6 +41,7 @@ while [ $# -gt 0 ]; do
     --profile=*) profile="${1#*=}"; shift ;;
     --from-scratch) from_scratch=1; shift ;;
     --reevaluate) extra+=(--reevaluate); shift ;;
+    --no-train) extra+=(--no-train); shift ;;
     --only) extra+=(--only "${2:?--only needs a stage name}"); shift 2 ;;
     *) echo "error: unknown option '$1' (see ./reproduce.sh --help)" >&2; exit 2 ;;
   esac

@@ -33,6 +33,8 @@ class Stage:
     """Extra papermill parameters of this stage (e.g. the SAC variant)."""
     evaluates: bool = False
     """The notebook runs episodes and takes ``reevaluate`` (``--reevaluate``)."""
+    trains: bool = False
+    """The notebook trains weights (its first output); ``--no-train`` skips it when they are absent."""
 
 
 #: the committed weights the evaluation stages depend on (a retrained policy reruns them)
@@ -48,16 +50,16 @@ STAGES: tuple[Stage, ...] = (
     Stage("01_train_predictor", "notebooks/01_train_predictor.ipynb",
           outputs=("{weights}/predictor/manifest.json", "figures/predictor_quality{suffix}.png",
                    "figures/predictor_loss{suffix}.png", "figures/predictor_gallery{suffix}.png",
-                   "results/predictor/quality{suffix}.csv")),
+                   "results/predictor/quality{suffix}.csv"), trains=True),
     Stage("02_train_mapexrl", "notebooks/02_train_mapexrl.ipynb",
           outputs=("{weights}/policies/mapexrl/policy.zip", "figures/training_mapexrl{suffix}.png"),
-          params=(("variant", "mapexrl"),)),
+          params=(("variant", "mapexrl"),), trains=True),
     Stage("02_train_no_pred", "notebooks/02_train_mapexrl.ipynb",
           outputs=("{weights}/policies/no_pred/policy.zip", "figures/training_no_pred{suffix}.png"),
-          params=(("variant", "no_pred"),)),
+          params=(("variant", "no_pred"),), trains=True),
     Stage("03_train_motion_primitive", "notebooks/03_train_motion_primitive.ipynb",
           outputs=("{weights}/policies/motion_primitive/policy.zip",
-                   "figures/training_motion_primitive{suffix}.png")),
+                   "figures/training_motion_primitive{suffix}.png"), trains=True),
     Stage("04_evaluate", "notebooks/04_evaluate.ipynb",
           outputs=("results/table2{suffix}/table2.md", "results/table2{suffix}/table2.csv",
                    "results/table2{suffix}/table2.tex", "results/table2{suffix}/ranking.csv",
@@ -132,11 +134,13 @@ def data_banner(data_dir: str | None) -> bool:
 
 def run(profile: str = "paper", from_scratch: bool = False, data_dir: str | None = None,
         stages: tuple[Stage, ...] = STAGES, out_dir: Path | None = None,
-        reevaluate: bool = False, only: tuple[str, ...] = ()) -> int:
+        reevaluate: bool = False, only: tuple[str, ...] = (), no_train: bool = False) -> int:
     """Run the stages in order (``only``: just the stages whose names start with one of these).
 
     ``reevaluate`` reruns the stages that run episodes, deleting their finished episodes first,
     but retrains nothing: with the committed weights this regenerates every table and figure.
+    ``no_train`` skips a training stage whose weights are absent (the evaluation stages then
+    leave that method out and say so) instead of training it.
     """
     import papermill as pm
 
@@ -157,6 +161,10 @@ def run(profile: str = "paper", from_scratch: bool = False, data_dir: str | None
         stamp = stage_stamp(stage, params)
         outputs = stage_outputs(stage, profile)
         done = all((REPO_ROOT / o).exists() for o in outputs)
+        if no_train and stage.trains and not (REPO_ROOT / outputs[0]).exists():
+            print(f"[{stage.name}] skipped (--no-train): no weights at {outputs[0]}")
+            timings.append({"stage": stage.name, "status": "skipped"})
+            continue
         forced = reevaluate and stage.evaluates
         if not from_scratch and not forced and done and stamp_file.exists() \
                 and stamp_file.read_text() == stamp:
@@ -205,12 +213,14 @@ def main(argv=None) -> int:
     ap.add_argument("--from-scratch", action="store_true", help="rerun every stage")
     ap.add_argument("--reevaluate", action="store_true",
                     help="rerun the evaluation stages from no finished episode (no retraining)")
+    ap.add_argument("--no-train", action="store_true",
+                    help="never train: skip a training stage whose weights are absent")
     ap.add_argument("--only", action="append", default=[], metavar="STAGE",
                     help="run only the stages whose names start with this (repeatable)")
     ap.add_argument("--data", default=None, help="folder of maps in MapEx format")
     args = ap.parse_args(argv)
     return run(args.profile, args.from_scratch, args.data, reevaluate=args.reevaluate,
-               only=tuple(args.only))
+               only=tuple(args.only), no_train=args.no_train)
 
 
 if __name__ == "__main__":

@@ -69,3 +69,15 @@ def test_notebooks_match_their_sources():
             made = nbformat.read(f"{tmp}/notebooks/{nb_path.name}", as_version=4)
             have = nbformat.read(nb_path, as_version=4)
             assert [c.source for c in made.cells] == [c.source for c in have.cells], nb_path.name
+
+
+def test_no_train_skips_a_training_stage_without_weights(tiny_stage, tmp_path, monkeypatch, capsys):
+    from dataclasses import replace
+    monkeypatch.setattr(pipeline, "stage_outputs",
+                        lambda st, profile: [o.format(profile=profile) for o in st.outputs])
+    trainer = replace(tiny_stage, trains=True)
+    assert pipeline.run(stages=(trainer,), out_dir=tmp_path / "runs", no_train=True) == 0
+    assert "skipped (--no-train)" in capsys.readouterr().out
+    assert not (tmp_path / "out_paper.txt").exists()
+    assert pipeline.run(stages=(trainer,), out_dir=tmp_path / "runs") == 0  # trains without it
+    assert (tmp_path / "out_paper.txt").exists()
