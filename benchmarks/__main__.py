@@ -17,10 +17,10 @@ from pathlib import Path
 
 from mapexrl.config import REPO_ROOT
 
-from . import core, evaluation, policies, predictor, simulator
+from . import core, evaluation, policies, predictor, recorded, simulator
 
 SUITES = {"core": core.run, "simulator": simulator.run, "evaluation": evaluation.run,
-          "predictor": predictor.run, "policies": policies.run}
+          "predictor": predictor.run, "policies": policies.run, "recorded": recorded.run}
 
 
 def main(argv=None) -> int:

@@ -208,7 +208,7 @@ def _train(algo_name: str, make_env, cfg, out_dir: Path, variant: str, progress:
                     device="cpu", verbose=0)
     model.set_logger(configure(str(out_dir / "logs"), ["csv", "tensorboard"]))
     remaining = cfg.total_steps - model.num_timesteps
-    t = time.perf_counter()
+    t, cpu = time.perf_counter(), time.process_time()
     if remaining > 0:
         model.learn(total_timesteps=remaining, reset_num_timesteps=False,
                     callback=[_Progress(cfg.total_steps, f"{variant}", progress),
@@ -218,6 +218,7 @@ def _train(algo_name: str, make_env, cfg, out_dir: Path, variant: str, progress:
     os.replace(tmp, final)
     info = json.loads((out_dir / "run.json").read_text())
     info["train_time_s_last_session"] = round(time.perf_counter() - t, 1)
+    info["cpu_time_s_last_session"] = round(time.process_time() - cpu, 1)  # all threads
     info["num_timesteps"] = int(model.num_timesteps)
     (out_dir / "run.json").write_text(json.dumps(info, indent=1))
     return final

@@ -1,0 +1,45 @@
+"""Figures recorded by the runs themselves (no computation here): the wall time of the policy
+training runs (``run.json`` beside the weights) and the headline numbers of Table II
+(``results/table2/``). ``python -m benchmarks --only recorded`` copies them into
+results/benchmarks.json."""
+from __future__ import annotations
+
+import json
+
+import pandas as pd
+
+from mapexrl.config import REPO_ROOT
+
+from .core import fig
+
+
+def run(quick: bool = False) -> dict:
+    out = {}
+    for variant in ("mapexrl", "no_pred", "motion_primitive"):
+        path = REPO_ROOT / "weights" / "policies" / variant / "run.json"
+        if not path.exists() or not (path.parent / "policy.zip").exists():
+            continue
+        info = json.loads(path.read_text())
+        wall = info.get("train_time_s_last_session")
+        if wall is not None:
+            paused = info.get("paused_s", 0.0)
+            out[f"train_{variant}_wall_h"] = fig(wall / 3600, f"h wall (recorded at training; "
+                                                 f"{paused / 60:.0f} min of it paused)",
+                                                 "<= 3 h" if variant != "motion_primitive" else None)
+            steps = info["num_timesteps"]
+            out[f"train_{variant}_steps_per_s"] = fig(steps / max(wall - paused, 1e-9),
+                                                      "environment steps/s (unpaused)")
+    summary = REPO_ROOT / "results" / "table2" / "table2.csv"
+    if summary.exists():
+        s = pd.read_csv(summary)
+        rew = s[(s.metric == "reward") & (s["map"] == "Combined")].set_index("method")
+        for method, r in rew.iterrows():
+            out[f"table2_{method}_combined_reward"] = fig(r["mean"], f"reward (± {r['ci95']:.0f}, "
+                                                          f"paper {r['paper_mean']:.0f})")
+        imp = REPO_ROOT / "results" / "table2" / "improvements.csv"
+        if imp.exists():
+            for r in pd.read_csv(imp).itertuples():
+                if pd.notna(r.ours_percent):
+                    key = "table2_improvement_" + r.comparison.lower().replace(", ", "_").replace(" ", "_")
+                    out[key] = fig(r.ours_percent, f"% (paper +{r.paper_percent:g} %)")
+    return out
