@@ -151,6 +151,39 @@ class RunSpec:
     """Folder of trained policies (``<dir>/<variant>/policy.zip``); None: the committed weights."""
 
 
+@functools.lru_cache(maxsize=64)
+def _file_sha(path: str, mtime_ns: int, size: int) -> str:
+    import hashlib
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:12]
+
+
+def _sha(paths: Sequence[Path]) -> str:
+    """Short content hash of some files ("" when none exists)."""
+    parts = [_file_sha(str(p), p.stat().st_mtime_ns, p.stat().st_size) for p in paths if p.is_file()]
+    if not parts:
+        return ""
+    if len(parts) == 1:
+        return parts[0]
+    import hashlib
+    return hashlib.sha256("".join(parts).encode()).hexdigest()[:12]
+
+
+def weights_tags(method: str, spec: "RunSpec") -> dict:
+    """Content hashes of the weights an episode depends on: the trained policy (for MapExRL,
+    No-Pred, Motion Primitive) and the ensemble (for an ``ensemble`` predictor). Stored in each
+    row; a finished episode whose weights changed since is run again."""
+    from .planners import TRAINED
+    tags = {"policy_sha": "", "predictor_sha": ""}
+    if method in TRAINED:
+        root = Path(spec.policy_dir) if spec.policy_dir else REPO_ROOT / "weights" / "policies"
+        tags["policy_sha"] = _sha([root / method / "policy.zip"])
+    if spec.predictor.startswith("ensemble"):
+        folder = Path(spec.predictor.partition(":")[2] or REPO_ROOT / "weights" / "predictor")
+        tags["predictor_sha"] = _sha([folder / "manifest.json"]
+                                     + sorted(folder.glob("member_*/weights.pt")))
+    return tags
+
+
 def run_job(ep: Episode, spec: RunSpec, cfg: Config = Config()) -> dict:
     """Run one episode in this process and write its files; returns the row."""
     from .planners import TRAINED, make_planner, run_episode
@@ -170,7 +203,8 @@ def run_job(ep: Episode, spec: RunSpec, cfg: Config = Config()) -> dict:
            "start_row": ep.start[0], "start_col": ep.start[1], "seed": ep.seed,
            **{k: v for k, v in summary.items() if k not in ("map", "start_row", "start_col")},
            "wall_time_s": time.perf_counter() - t, "code_version": spec.code_version,
-           "kth": spec.kth, "predictor_precision": getattr(sim.predictor, "precision", "")}
+           "kth": spec.kth, "predictor_precision": getattr(sim.predictor, "precision", ""),
+           **weights_tags(ep.method, spec)}
     folder = Path(spec.out_dir) / "episodes"
     log = sim.log
     _atomic_write(folder / f"{ep.key}.npz", lambda tmp: np.savez_compressed(
@@ -180,6 +214,22 @@ def run_job(ep: Episode, spec: RunSpec, cfg: Config = Config()) -> dict:
     _atomic_write(folder / f"{ep.key}.json",
                   lambda tmp: Path(tmp).write_text(json.dumps(row, indent=1)))
     return row
+
+
+def stale(out_dir: str | Path, episodes: Iterable[Episode], spec: "RunSpec") -> list[str]:
+    """Keys of finished episodes whose recorded weights differ from the current ones (rows
+    written before the tags existed carry none and count as current)."""
+    folder = Path(out_dir) / "episodes"
+    out = []
+    for ep in episodes:
+        path = folder / f"{ep.key}.json"
+        if not path.exists():
+            continue
+        row = json.loads(path.read_text())
+        now = weights_tags(ep.method, spec)
+        if any(k in row and row[k] != v for k, v in now.items()):
+            out.append(ep.key)
+    return out
 
 
 def finished(out_dir: str | Path) -> set[str]:
@@ -215,6 +265,13 @@ def evaluate(episodes: Iterable[Episode], spec: RunSpec, cfg: Config = Config(),
 
     out = Path(spec.out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    episodes = list(episodes)
+    old = stale(out, episodes, spec)
+    if old:
+        print(f"{len(old)} finished episode(s) were run with other weights: running them again")
+        for key in old:
+            for suffix in (".json", ".npz"):
+                (out / "episodes" / f"{key}{suffix}").unlink(missing_ok=True)
     done = finished(out)
     todo = [e for e in episodes if e.key not in done]
     run = asdict(spec)

@@ -1,8 +1,13 @@
 """The main job: run the notebooks in order with papermill (``./reproduce.sh`` calls this).
 
 A stage whose outputs exist and whose inputs (the notebook, its parameters, the library source
-and the files it names) are unchanged since its last successful run is skipped;
-``--from-scratch`` reruns everything. Executed notebooks go to ``results/notebooks/``.
+and the files it names) are unchanged since its last successful run is skipped. Executed notebooks
+go to ``results/notebooks/``, stage times and disk to ``results/notebooks/timings.json``.
+
+  --from-scratch   rerun everything, retraining every model
+  --reevaluate     rerun the evaluation stages from no finished episode (no retraining)
+  --no-train       never train: skip a training stage whose weights are absent
+  --only STAGE     run only the stages whose names start with STAGE (repeatable)
 """
 from __future__ import annotations
 
@@ -38,15 +43,16 @@ class Stage:
 
 
 #: the committed weights the evaluation stages depend on (a retrained policy reruns them)
-TRAINED_WEIGHTS = ("weights/predictor/manifest.json", "weights/policies/mapexrl/policy.zip",
-                   "weights/policies/no_pred/policy.zip", "weights/policies/motion_primitive/policy.zip")
+TRAINED_WEIGHTS = ("{weights}/predictor", "{weights}/policies/mapexrl/policy.zip",
+                   "{weights}/policies/no_pred/policy.zip",
+                   "{weights}/policies/motion_primitive/policy.zip")
 #: where stages write; the disk each stage takes is the growth of these folders
 OUTPUT_ROOTS = ("weights", "results", "figures", "work")
 
 STAGES: tuple[Stage, ...] = (
     Stage("00_maps", "notebooks/00_maps.ipynb",
-          outputs=("figures/test_maps.png", "figures/all_maps.png", "figures/generated_gallery.png",
-                   "results/maps.csv")),
+          outputs=("figures/test_maps{suffix}.png", "figures/all_maps{suffix}.png",
+                   "figures/generated_gallery{suffix}.png", "results/maps{suffix}.csv")),
     Stage("01_train_predictor", "notebooks/01_train_predictor.ipynb",
           outputs=("{weights}/predictor/manifest.json", "figures/predictor_quality{suffix}.png",
                    "figures/predictor_loss{suffix}.png", "figures/predictor_gallery{suffix}.png",
@@ -63,20 +69,27 @@ STAGES: tuple[Stage, ...] = (
     Stage("04_evaluate", "notebooks/04_evaluate.ipynb",
           outputs=("results/table2{suffix}/table2.md", "results/table2{suffix}/table2.csv",
                    "results/table2{suffix}/table2.tex", "results/table2{suffix}/ranking.csv",
+                   "results/table2{suffix}/improvements.csv",
+                   "results/table2{suffix}/iou_vs_distance.csv",
                    "figures/iou_vs_distance{suffix}.png", "figures/trajectories_map2{suffix}.png"),
           inputs=("mapexrl/data", *TRAINED_WEIGHTS), evaluates=True),
     Stage("05_user_study", "notebooks/05_user_study.ipynb",
           outputs=("results/user_study{suffix}/table1.md", "results/user_study{suffix}/table1.csv",
+                   "results/user_study{suffix}/policy_rows.csv",
                    "figures/user_study_map4{suffix}.png", "figures/user_study_interface{suffix}.png"),
           inputs=("mapexrl/data", "results/user_study/sessions", *TRAINED_WEIGHTS),
           evaluates=True),
 )
 
 
-def stage_outputs(stage: Stage, profile: str) -> list[str]:
+def _profile_paths(paths, profile: str) -> list[str]:
     suffix = "_quick" if profile == "quick" else ""
     weights = "work/quick" if profile == "quick" else "weights"
-    return [o.format(suffix=suffix, weights=weights) for o in stage.outputs]
+    return [p.format(suffix=suffix, weights=weights) for p in paths]
+
+
+def stage_outputs(stage: Stage, profile: str) -> list[str]:
+    return _profile_paths(stage.outputs, profile)
 
 
 def _hash_paths(paths: list[Path]) -> str:
@@ -92,8 +105,9 @@ def _hash_paths(paths: list[Path]) -> str:
 
 
 def stage_stamp(stage: Stage, params: dict) -> str:
+    inputs = _profile_paths(stage.inputs, params.get("profile", "paper"))
     paths = [REPO_ROOT / stage.notebook, REPO_ROOT / "mapexrl"] + \
-        [REPO_ROOT / p for p in stage.inputs if (REPO_ROOT / p).exists()]
+        [REPO_ROOT / p for p in inputs if (REPO_ROOT / p).exists()]
     params = {**params, **dict(stage.params)}
     return hashlib.sha256((_hash_paths(paths) + json.dumps(params, sort_keys=True)).encode()).hexdigest()
 
@@ -166,6 +180,8 @@ def run(profile: str = "paper", from_scratch: bool = False, data_dir: str | None
             timings.append({"stage": stage.name, "status": "skipped"})
             continue
         forced = reevaluate and stage.evaluates
+        # --no-train never retrains, even with --from-scratch
+        scratch = from_scratch and not (no_train and stage.trains)
         if not from_scratch and not forced and done and stamp_file.exists() \
                 and stamp_file.read_text() == stamp:
             print(f"[{stage.name}] up to date, skipped")
@@ -179,7 +195,7 @@ def run(profile: str = "paper", from_scratch: bool = False, data_dir: str | None
             pm.execute_notebook(str(REPO_ROOT / stage.notebook), str(executed),
                                 parameters={"profile": profile, "data_dir": data_dir,
                                             **dict(stage.params),
-                                            **({"from_scratch": True} if from_scratch else {}),
+                                            **({"from_scratch": True} if scratch else {}),
                                             **({"reevaluate": True} if forced else {})},
                                 cwd=str(REPO_ROOT / "notebooks"), progress_bar=False,
                                 kernel_name="python3")
@@ -197,7 +213,7 @@ def run(profile: str = "paper", from_scratch: bool = False, data_dir: str | None
         dt = time.perf_counter() - t
         timings.append({"stage": stage.name, "status": "ran", "seconds": round(dt, 1),
                         "disk_mb": round((_tree_bytes() - disk0) / 2 ** 20, 1),
-                        "profile": profile, "from_scratch": from_scratch,
+                        "profile": profile, "from_scratch": scratch,
                         "reevaluate": bool(forced), "finished": time.strftime("%Y-%m-%d %H:%M:%S")})
         print(f"[{stage.name}] done in {dt:.1f} s")
         _record_timings(out_dir / f"timings{suffix}.json", timings)
@@ -208,7 +224,8 @@ def run(profile: str = "paper", from_scratch: bool = False, data_dir: str | None
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m mapexrl.pipeline", description=__doc__)
+    ap = argparse.ArgumentParser(prog="python -m mapexrl.pipeline", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--profile", choices=("quick", "paper"), default="paper")
     ap.add_argument("--from-scratch", action="store_true", help="rerun every stage")
     ap.add_argument("--reevaluate", action="store_true",

@@ -67,17 +67,36 @@ def summarise(rows: pd.DataFrame, metrics=("reward", "final_iou")) -> pd.DataFra
     return pd.DataFrame(out)
 
 
-def improvements(summary: pd.DataFrame) -> pd.DataFrame:
-    """The % reward improvements the paper quotes, ours beside the paper's, where both methods ran."""
+def _percent(rew, a, b, label) -> float:
+    if (a, label) in rew.index and (b, label) in rew.index and rew[(b, label)] != 0:
+        return 100.0 * (rew[(a, label)] / rew[(b, label)] - 1.0)
+    return np.nan
+
+
+def improvements(summary: pd.DataFrame, every_method: bool = False) -> pd.DataFrame:
+    """% reward improvements of MapExRL, ours beside the paper's, where both methods ran: the
+    four the paper quotes (its own figures), and with ``every_method`` also MapExRL over every
+    other method, per map and combined (the paper's % computed from its Table II; ``quoted``
+    says which)."""
     rew = summary[summary.metric == "reward"].set_index(["method", "map"])["mean"]
+    paper = paper_results()
+    names = paper["method_names"]
     out = []
-    for item in paper_results()["improvements"]:
-        a, b, label = item["a"], item["b"], item["map"]
-        ours = (100.0 * (rew[(a, label)] / rew[(b, label)] - 1.0)
-                if (a, label) in rew.index and (b, label) in rew.index and rew[(b, label)] != 0
-                else np.nan)
-        out.append({"comparison": item["what"], "ours_percent": ours,
-                    "paper_percent": item["paper_percent"]})
+    for item in paper["improvements"]:
+        out.append({"comparison": item["what"], "ours_percent": _percent(rew, item["a"], item["b"],
+                                                                        item["map"]),
+                    "paper_percent": item["paper_percent"], "quoted": True})
+    if every_method:
+        t2 = paper["table2"]
+        for b in dict.fromkeys(summary["method"]):
+            if b == "mapexrl":
+                continue
+            for label in dict.fromkeys(summary["map"]):
+                pa, pb = t2.get("mapexrl", {}).get(label), t2.get(b, {}).get(label)
+                pp = 100.0 * (pa[0] / pb[0] - 1.0) if pa and pb and pb[0] else np.nan
+                out.append({"comparison": f"MapExRL over {names.get(b, b)}, {label}",
+                            "ours_percent": _percent(rew, "mapexrl", b, label),
+                            "paper_percent": pp, "quoted": False})
     return pd.DataFrame(out)
 
 
@@ -119,7 +138,7 @@ def markdown_table2(summary: pd.DataFrame, title: str = "") -> str:
     if len(imp):
         lines += ["Reward improvement of MapExRL (ours vs the paper's):", "",
                   "| comparison | ours | paper |", "|---|---|---|"]
-        lines += [f"| {r.comparison} | {r.ours_percent:+.1f} % | +{r.paper_percent:g} % |"
+        lines += [f"| {r.comparison} | {r.ours_percent:+.1f} % | {r.paper_percent:+g} % |"
                   for r in imp.itertuples()]
         lines.append("")
     return "\n".join(lines)
@@ -150,6 +169,10 @@ def df_to_markdown(df: pd.DataFrame, digits: int = 3, index: bool = True) -> str
     return "\n".join(lines)
 
 
+def _tex(text: str) -> str:
+    return "".join("\\" + ch if ch in "_%&#$" else ch for ch in str(text))
+
+
 def latex_table2(summary: pd.DataFrame) -> str:
     """Table II as a LaTeX tabular (booktabs): reward ± CI and IoU per map, paper values beside."""
     names = paper_results()["method_names"]
@@ -157,9 +180,9 @@ def latex_table2(summary: pd.DataFrame) -> str:
     rew = summary[summary.metric == "reward"].set_index(["method", "map"])
     iou = summary[summary.metric == "final_iou"].set_index(["method", "map"])
     lines = [r"\begin{tabular}{l" + "c" * len(maps_) + "}", r"\toprule",
-             " & " + " & ".join(rf"\textbf{{{m}}}" for m in maps_) + r" \\ \midrule"]
+             " & " + " & ".join(rf"\textbf{{{_tex(m)}}}" for m in maps_) + r" \\ \midrule"]
     for method in dict.fromkeys(summary["method"]):
-        for source, label in (("mean", names.get(method, method)), ("paper_mean", "\\quad paper")):
+        for source, label in (("mean", _tex(names.get(method, method))), ("paper_mean", "\\quad paper")):
             cells = []
             for m in maps_:
                 if (method, m) not in rew.index:

@@ -43,8 +43,8 @@ ROUND_SET = {1: "rounds_1_2", 2: "rounds_1_2", 3: "round_3"}
 
 def study_maps(test_maps: Sequence[Map]) -> list[tuple[Map, str]]:
     """(map, label) of the study maps, picked by position from the test split (KTH or stand-ins)."""
-    if len(test_maps) < 4:
-        raise ValueError(f"the user study needs the 5 test maps, got {len(test_maps)}")
+    if len(test_maps) < 5:
+        raise ValueError(f"the user study needs the 5 test maps (Map 1..5), got {len(test_maps)}")
     return [(test_maps[i], label) for i, label in STUDY_MAPS]
 
 
@@ -70,14 +70,18 @@ def load_study_starts(maps_: Sequence[Map], groups: int = GROUPS, seed: int = ST
     """Study starts: the versioned file where it lists a map, drawn with ``seed`` otherwise."""
     path = starts_file(version)
     stored = json.loads(path.read_text())["sets"] if path.exists() else {}
-    missing = [m for m in maps_ if m.map_id not in stored.get("round_3", {})]
+    missing = [m for m in maps_ if any(m.map_id not in stored.get(name, {}) for name in ROUND_SET.values())]
     drawn = draw_study_starts(missing, groups, seed) if missing else {}
     out: dict = {}
     for name in ("rounds_1_2", "round_3"):
         out[name] = {}
         for m in maps_:
-            src = stored if m.map_id in stored.get(name, {}) else drawn
-            cells = np.asarray(src[name][m.map_id], dtype=np.int64)[:groups]
+            src = drawn if m in missing else stored
+            cells = np.asarray(src[name][m.map_id], dtype=np.int64)
+            if len(cells) < groups:
+                raise ValueError(f"{path}: {len(cells)} study starts of map {m.map_id} in set "
+                                 f"{name}, {groups} asked for")
+            cells = cells[:groups]
             bad = [tuple(c) for c in cells if m.ground_truth[c[0], c[1]] or not m.rooms[c[0], c[1]]]
             if bad:
                 raise ValueError(f"{path}: study starts {bad[:3]} of map {m.map_id} are not free "
@@ -100,18 +104,23 @@ class StudySession:
     """
 
     def __init__(self, m: Map, predictor, start, round_: int = 1, participant: str = "anonymous",
-                 map_label: str | None = None, cfg: Config = Config()):
+                 map_label: str | None = None, cfg: Config = Config(),
+                 predictor_name: str | None = None):
         if round_ not in ROUND_SET:
             raise ValueError(f"round must be 1, 2 or 3, got {round_!r}")
         self.map = m
         self.map_label = map_label or m.paper_name or m.map_id
         self.round = int(round_)
         self.participant = str(participant)
-        self.predictor_name = type(predictor).__name__
+        #: recorded with the session (give the spec, e.g. "ensemble", so that Table I can tell
+        #: sessions played with different predictors apart)
+        self.predictor_name = predictor_name or type(predictor).__name__
         self.sim = Simulator(m, predictor, cfg)
         self.sim.reset(start)
         self.choices: list[dict] = []
         self.started_at = time.time()
+        self.stopped = False
+        self._final_mean: np.ndarray | None = None
         self.decision = self.sim.decide()
         self.saved_to: Path | None = None
 
@@ -127,7 +136,11 @@ class StudySession:
     @property
     def mean(self) -> np.ndarray:
         """The predicted mean map shown above the observed one (of the latest decision)."""
-        return self.decision.mean if self.decision is not None else self.sim.predict()[0]
+        if self.decision is not None:
+            return self.decision.mean
+        if self._final_mean is None:  # once, at the end
+            self._final_mean = self.sim.predict()[0]
+        return self._final_mean
 
     @property
     def candidates(self) -> np.ndarray:
@@ -187,8 +200,13 @@ class StudySession:
         return i if d[i] <= radius_m else None
 
     def give_up(self) -> None:
-        """End the episode now (the person stops); it is scored as it stands."""
-        self.sim.finish()
+        """The person stops (withdraws). The episode ends with ``end_reason = "stopped"``; such a
+        session is saved but left out of Table I (stopping early would keep the unspent budget,
+        so it must not score)."""
+        if not self.done:
+            self.sim.finish()
+            self.sim.end_reason = "stopped"
+            self.stopped = True
         self.decision = None
 
     # --- record ---------------------------------------------------------------------------
@@ -198,7 +216,7 @@ class StudySession:
                 "map_label": self.map_label, "start": list(map(int, s.start)),
                 "budget": int(s.cfg.episode.budget_steps), "predictor": self.predictor_name,
                 "choices": self.choices, "trajectory": [list(map(int, p)) for p in s.log.trajectory],
-                "done": bool(self.done), "end_reason": s.end_reason,
+                "done": bool(self.done), "stopped": self.stopped, "end_reason": s.end_reason,
                 "final_iou": None if s.final_iou is None else float(s.final_iou),
                 "remaining_budget": self.remaining_budget,
                 "reward_user_study": float(s.reward_user_study) if self.done else None,
@@ -224,20 +242,47 @@ class StudySession:
         return path
 
 
-def load_sessions(folder: str | Path = SESSIONS_DIR):
-    """Finished sessions under ``folder`` as Table I rows (row = "Human (ours) R<round>")."""
+def load_sessions(folder: str | Path = SESSIONS_DIR, maps_: dict[str, str] | None = None,
+                  predictor: str | None = None, starts: dict | None = None,
+                  budget: int | None = None, report: bool = False):
+    """Finished sessions under ``folder`` as Table I rows (row = "Human (ours) R<round>").
+
+    Left out: sessions the person stopped, and, when given, sessions on maps other than
+    ``maps_`` ({map id: label}), with another predictor or budget, or from a start that is not in
+    that round's start set (``starts`` as from :func:`load_study_starts`). With ``report``,
+    prints how many were left out and why.
+    """
     import pandas as pd
-    rows = []
+    rows, skipped = [], {}
     for p in sorted(Path(folder).glob("*.json")) if Path(folder).is_dir() else []:
         try:
             rec = json.loads(p.read_text())
+            rnd = int(rec["round"])
+            why = None
             if not rec.get("done"):
+                why = "not finished"
+            elif rec.get("stopped") or rec.get("end_reason") == "stopped":
+                why = "stopped by the person"
+            elif maps_ is not None and rec["map"] not in maps_:
+                why = "not a study map of this run"
+            elif predictor is not None and rec.get("predictor") != predictor:
+                why = "another predictor"
+            elif budget is not None and int(rec.get("budget", -1)) != budget:
+                why = "another budget"
+            elif starts is not None and tuple(rec["start"]) not in {
+                    tuple(map(int, c)) for c in starts[ROUND_SET[rnd]].get(rec["map"], [])}:
+                why = "start not in the round's start set"
+            if why:
+                skipped[why] = skipped.get(why, 0) + 1
                 continue
-            rows.append({"row": f"Human (ours) R{int(rec['round'])}", "map": rec["map_label"],
-                         "map_id": rec["map"], "reward_user_study": float(rec["reward_user_study"]),
+            label = maps_[rec["map"]] if maps_ is not None else rec["map_label"]
+            rows.append({"row": f"Human (ours) R{rnd}", "map": label, "map_id": rec["map"],
+                         "reward_user_study": float(rec["reward_user_study"]),
                          "participant": rec.get("participant", ""), "file": p.name})
         except (ValueError, KeyError, TypeError) as exc:
             raise ValueError(f"{p}: not a study session file ({exc})") from None
+    if report and skipped:
+        print("sessions left out: " + ", ".join(f"{n} ({why})" for why, n in skipped.items()))
     return pd.DataFrame(rows, columns=["row", "map", "map_id", "reward_user_study", "participant",
                                        "file"])
 
@@ -247,9 +292,10 @@ SET_LABEL = {"rounds_1_2": "R1&2", "round_3": "R3"}
 
 
 def study_episodes(methods: Sequence[str], starts: dict, seed: int = STUDY_SEED) -> dict:
-    """{set name: [evaluation Episode]} for ``methods`` from the study starts: run them with
-    :func:`mapexrl.evaluation.evaluate` (one episodes folder per set). A deterministic method
-    plays each start once, as the paper's MapEx rows do."""
+    """{set name: [evaluation Episode]} for ``methods`` from the study starts, to be run with
+    :func:`mapexrl.evaluation.evaluate`, **one episodes folder per set** (the two sets' episodes
+    have the same keys). A deterministic method plays each start once, as the paper's MapEx rows
+    do."""
     from .evaluation import episodes_for
     return {name: episodes_for(methods, starts[name], seed=seed) for name in SET_LABEL}
 
@@ -316,7 +362,10 @@ class StudyApp:
         self.buttons = W.HBox(layout=W.Layout(flex_flow="row wrap"))
         stop = W.Button(description="stop here", button_style="warning")
         stop.on_click(lambda _: self._stop())
-        self.widget = W.VBox([self.status, self.image, W.Label("next frontier:"), self.buttons, stop])
+        self.message = W.HTML()
+        self.widget = W.VBox([self.status, self.image, W.Label("next frontier:"), self.buttons, stop,
+                              self.message])
+        self._busy = False
         self._refresh()
 
     def _png(self) -> bytes:
@@ -336,6 +385,10 @@ class StudyApp:
             if s.saved_to is None:
                 s.save(self.sessions_dir)
             self.buttons.children = ()
+            if s.stopped:
+                self.status.value = (f"<b>Stopped</b>: saved to {s.saved_to}, not counted in "
+                                     f"Table I")
+                return
             self.status.value = (f"<b>Episode over</b> ({s.sim.end_reason}): reward "
                                  f"<b>{s.reward:.0f}</b> (IoU {s.iou:.3f} x 1000 + budget left "
                                  f"{s.remaining_budget}); saved to {s.saved_to}")
@@ -343,18 +396,35 @@ class StudyApp:
         self.status.value = (f"budget left <b>{s.remaining_budget}</b>, IoU {s.iou:.3f}, reward now "
                              f"<b>{s.reward:.0f}</b>")
         buttons = []
+        n = len(s.choices)
         for i in range(len(s.frontiers)):
             b = W.Button(description=str(i), layout=W.Layout(width="42px"),
                          style={"button_color": "orange"})
-            b.on_click(lambda _, i=i: self._choose(i))
+            # a click belongs to the decision it was shown for: queued clicks are ignored
+            b.on_click(lambda _, i=i, n=n: self._choose(i, n))
             buttons.append(b)
         self.buttons.children = tuple(buttons)
 
-    def _choose(self, i: int) -> None:
-        self.session.choose(i)
-        self._refresh()
+    def _choose(self, i: int, n_choices: int | None = None) -> None:
+        if self._busy or (n_choices is not None and n_choices != len(self.session.choices)):
+            return
+        self._busy = True
+        try:
+            for b in self.buttons.children:
+                b.disabled = True
+            reason = self.session.choose(i)
+            self.message.value = ("" if reason == "reached" else
+                                  f"the drive to frontier {i} ended: {reason}")
+            self._refresh()
+        except Exception as exc:  # shown in the interface, not lost in the widget log
+            self.message.value = f"<span style='color:red'>error: {type(exc).__name__}: {exc}</span>"
+        finally:
+            self._busy = False
 
     def _stop(self) -> None:
-        if not self.session.done:
-            self.session.give_up()
-        self._refresh()
+        try:
+            if not self.session.done:
+                self.session.give_up()
+            self._refresh()
+        except Exception as exc:
+            self.message.value = f"<span style='color:red'>error: {type(exc).__name__}: {exc}</span>"

@@ -151,6 +151,9 @@ def draw_iou_vs_distance(table, path: str | Path, labels: dict[str, str] | None 
     """One panel per map: mean IoU against distance travelled, one line per method."""
     labels, names = labels or {}, names or {}
     maps_ = list(dict.fromkeys(table.columns.get_level_values("map")))
+    # panels in the order of ``labels`` (e.g. Map 1..5), maps it does not name after them
+    order = {m: i for i, m in enumerate(labels)}
+    maps_.sort(key=lambda m: (order.get(m, len(order)), m))
     ncols = min(3, len(maps_))
     nrows = int(np.ceil(len(maps_) / ncols))
     fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.2 * nrows), squeeze=False)
@@ -177,6 +180,10 @@ def draw_trajectories(m: Map, items: Sequence[tuple[str, np.ndarray]], path: str
     the red dot marks the start. With ``ncols=1`` and ``colours``, all on one panel instead."""
     h, w = m.size_m
     overlay = colours is not None
+    if not items:  # nothing to draw: the map alone, saying so
+        fig, ax = plt.subplots(figsize=(6.0, 6.0 * h / w + 0.5))
+        draw_map(ax, m, "no trajectories to show")
+        return save(fig, path)
     n = 1 if overlay else len(items)
     ncols = min(ncols, n)
     nrows = int(np.ceil(n / ncols))

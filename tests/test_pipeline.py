@@ -1,3 +1,4 @@
+import json
 import nbformat
 import pytest
 
@@ -81,3 +82,24 @@ def test_no_train_skips_a_training_stage_without_weights(tiny_stage, tmp_path, m
     assert not (tmp_path / "out_paper.txt").exists()
     assert pipeline.run(stages=(trainer,), out_dir=tmp_path / "runs") == 0  # trains without it
     assert (tmp_path / "out_paper.txt").exists()
+
+
+def test_only_and_reevaluate(tiny_stage, tmp_path, monkeypatch, capsys):
+    from dataclasses import replace
+    monkeypatch.setattr(pipeline, "stage_outputs",
+                        lambda st, profile: [o.format(profile=profile) for o in st.outputs])
+    assert pipeline.run(stages=(tiny_stage,), out_dir=tmp_path / "runs", only=("nope",)) == 2
+    assert pipeline.run(stages=(tiny_stage,), out_dir=tmp_path / "runs", only=("ti",)) == 0
+    first = (tmp_path / "out_paper.txt").read_text()
+    # --reevaluate reruns an evaluation stage although it is up to date, and only that one
+    assert pipeline.run(stages=(tiny_stage,), out_dir=tmp_path / "runs", reevaluate=True) == 0
+    assert (tmp_path / "out_paper.txt").read_text() == first
+    ev = replace(tiny_stage, evaluates=True)
+    nb = (tmp_path / "nb.ipynb").read_text().replace("from_scratch = False", "from_scratch = False\\nreevaluate = False")
+    (tmp_path / "nb.ipynb").write_text(nb)
+    assert pipeline.run(stages=(ev,), out_dir=tmp_path / "runs") == 0
+    second = (tmp_path / "out_paper.txt").read_text()
+    assert pipeline.run(stages=(ev,), out_dir=tmp_path / "runs", reevaluate=True) == 0
+    assert (tmp_path / "out_paper.txt").read_text() != second
+    timings = json.loads((tmp_path / "runs" / "timings.json").read_text())
+    assert timings["tiny"]["reevaluate"] is True and timings["tiny"]["seconds"] > 0

@@ -12,7 +12,7 @@ from mapexrl.predictors import ObservedOnlyPredictor
 from .conftest import corridor_map
 
 
-def _session(tmp_path=None, **kw):
+def _session(**kw):
     m, start = corridor_map()
     return us.StudySession(m, ObservedOnlyPredictor(), start, participant="p 1/x", map_label="Map 1", **kw)
 
@@ -35,7 +35,7 @@ def test_study_maps_are_paper_maps_1_2_4():
     assert [(m.map_id, label) for m, label in us.study_maps(fake)] == \
         [("m0", "Map 1"), ("m1", "Map 2"), ("m3", "Map 4")]
     with pytest.raises(ValueError, match="5 test maps"):
-        us.study_maps(fake[:2])
+        us.study_maps(fake[:4])
 
 
 def test_session_choose_updates_maps_budget_and_reward():
@@ -76,7 +76,7 @@ def test_session_plays_to_the_end_and_saves(tmp_path):
     assert len(rec["choices"]) == n
     assert rec["trajectory"][0] == list(s.sim.start)
     assert math.isclose(rec["reward_user_study"], rec["final_iou"] * 1000 + rec["remaining_budget"])
-    assert "/" not in path.name
+    assert path.parent == tmp_path and "p-1-x" in path.name  # the name made file-safe
     rows = us.load_sessions(tmp_path)
     assert list(rows["row"]) == ["Human (ours) R3"]
     assert math.isclose(rows["reward_user_study"][0], rec["reward_user_study"])
@@ -91,11 +91,29 @@ def test_same_choices_same_session():
     assert a.record()["trajectory"] == b.record()["trajectory"]
 
 
-def test_give_up_ends_and_scores():
+def test_a_stopped_session_is_saved_but_not_scored(tmp_path):
     s = _session()
     s.choose(0)
     s.give_up()
-    assert s.done and s.record()["reward_user_study"] is not None
+    rec = s.record()
+    assert s.done and rec["stopped"] and rec["end_reason"] == "stopped"
+    s.save(tmp_path)
+    assert len(us.load_sessions(tmp_path)) == 0  # stopping early keeps the budget: no score
+
+
+def test_load_sessions_filters_map_predictor_start(tmp_path):
+    m, start = corridor_map()
+    s = us.StudySession(m, ObservedOnlyPredictor(), start, round_=1, predictor_name="observed")
+    while not s.done:
+        s.choose(0)
+    s.save(tmp_path)
+    starts = {"rounds_1_2": {m.map_id: [list(start)]}, "round_3": {m.map_id: [[1, 1]]}}
+    ok = dict(maps_={m.map_id: "Map 4"}, predictor="observed", starts=starts, budget=500)
+    rows = us.load_sessions(tmp_path, **ok)
+    assert list(rows["map"]) == ["Map 4"]
+    for bad in (dict(maps_={"other": "Map 1"}), dict(predictor="ensemble"), dict(budget=100),
+                dict(starts={"rounds_1_2": {m.map_id: [[1, 1]]}, "round_3": {}})):
+        assert len(us.load_sessions(tmp_path, **{**ok, **bad})) == 0, bad
 
 
 def test_load_sessions_names_a_bad_file(tmp_path):
@@ -136,7 +154,17 @@ def test_study_app_builds_and_plays_without_a_browser(tmp_path):
     assert len(app.session.choices) == 1
     app._stop()
     assert app.session.done and list(tmp_path.glob("*.json"))
-    assert "Episode over" in app.status.value and app.buttons.children == ()
+    assert "Stopped" in app.status.value and app.buttons.children == ()
+
+
+def test_study_app_ignores_a_stale_click(tmp_path):
+    pytest.importorskip("ipywidgets")
+    app = us.StudyApp(_session(), sessions_dir=tmp_path)
+    old = app.buttons.children[0]
+    old.click()
+    assert len(app.session.choices) == 1
+    old.click()  # a click queued on the previous decision's button
+    assert len(app.session.choices) == 1
 
 
 # --- Table I ---------------------------------------------------------------------------------
@@ -169,3 +197,20 @@ def test_latex_table2_has_ours_and_the_papers():
     assert tex.startswith(r"\begin{tabular}") and r"\bottomrule" in tex
     assert r"MapEx & 710$\pm$127, 0.96" in tex
     assert r"\quad paper & 715$\pm$40, 0.96" in tex
+
+
+def test_improvements_over_every_method_by_hand():
+    rows = pd.DataFrame({"method": ["mapexrl", "mapexrl", "nearest", "nearest"],
+                         "map": ["50052750"] * 4, "reward": [600.0, 600.0, 400.0, 400.0],
+                         "final_iou": [0.9] * 4})
+    imp = tables.improvements(tables.summarise(rows), every_method=True)
+    r = imp[imp.comparison == "MapExRL over Nearest Frontier, Map 1"].iloc[0]
+    assert math.isclose(r.ours_percent, 50.0) and not r.quoted
+    assert math.isclose(r.paper_percent, 100.0 * (726 / 482 - 1))
+    assert imp.quoted.sum() == 4
+
+
+def test_latex_escapes_map_ids():
+    rows = pd.DataFrame({"method": ["mapex"] * 2, "map": ["gen_1_x"] * 2,
+                         "reward": [1.0, 2.0], "final_iou": [0.5, 0.6]})
+    assert r"gen\_1\_x" in tables.latex_table2(tables.summarise(rows))

@@ -10,7 +10,7 @@ p = nbf.v4.new_code_cell("""# Parameters (papermill)
 data_dir = None  # folder of maps in MapEx format (None: MAPEXRL_DATA, else the shared KTH folder)
 fig_dir = None  # folder for figures (None: the repository figures folder)
 results_dir = None  # folder for tables (None: the repository results folder)
-profile = "paper"    # unused here; every notebook takes it
+profile = "paper"    # quick: outputs get a _quick suffix
 seed = 0
 from_scratch = False  # nothing to retrain here""")
 p.metadata["tags"] = ["parameters"]
@@ -25,12 +25,13 @@ from mapexrl.config import REPO_ROOT
 from mapexrl.generator import generate_floor_plan
 
 fig_dir = Path(fig_dir or REPO_ROOT / "figures")
+sfx = "_quick" if profile == "quick" else ""  # quick-profile outputs stay apart
 results_dir = Path(results_dir or REPO_ROOT / "results")
 test = sources.maps_for("test", data_dir)
 train = sources.maps_for("train", data_dir)
 display(Markdown(f"**Maps from:** `{test.origin}` — {'KTH floor plans' if test.kth else '**generated floor plans (no KTH data found)**'}"))"""))
 cells.append(nbf.v4.new_markdown_cell("## The test maps (paper Fig. 3)"))
-cells.append(nbf.v4.new_code_cell("""display(Image(filename=str(viz.draw_test_maps(test.maps, fig_dir / "test_maps.png"))))"""))
+cells.append(nbf.v4.new_code_cell("""display(Image(filename=str(viz.draw_test_maps(test.maps, fig_dir / f"test_maps{sfx}.png"))))"""))
 cells.append(nbf.v4.new_markdown_cell("## The split"))
 cells.append(nbf.v4.new_code_cell("""rows = []
 for split, ms in (("test", test.maps), ("train", train.maps)):
@@ -42,9 +43,9 @@ for split, ms in (("test", test.maps), ("train", train.maps)):
                      "start cells": int(maps.start_candidates(m).sum())})
 table = pd.DataFrame(rows)
 results_dir.mkdir(parents=True, exist_ok=True)
-table.to_csv(results_dir / "maps.csv", index=False)
+table.to_csv(results_dir / f"maps{sfx}.csv", index=False)
 labels = {m.map_id: f"({s})" for s, ms in (("test", test.maps), ("train", train.maps)) for m in ms}
-viz.draw_maps(test.maps + train.maps, fig_dir / "all_maps.png", labels)
+viz.draw_maps(test.maps + train.maps, fig_dir / f"all_maps{sfx}.png", labels)
 table"""))
 cells.append(nbf.v4.new_markdown_cell("## Generated floor plans next to real ones"))
 cells.append(nbf.v4.new_code_cell("""sizes = [(13, 40), (22, 60), (30, 103), (44, 133)]
@@ -54,7 +55,7 @@ for i, (h, w) in enumerate(sizes):
     generated.append(maps.map_from_raw(plan.map_id, plan.occ_map, plan.valid_space))
 real = sorted(test.maps + train.maps, key=lambda m: m.shape[0] * m.shape[1])
 real = [real[0], real[len(real) // 3], real[2 * len(real) // 3], real[-1]] if test.kth else []
-display(Image(filename=str(viz.draw_gallery(real, generated, fig_dir / "generated_gallery.png"))))"""))
+display(Image(filename=str(viz.draw_gallery(real, generated, fig_dir / f"generated_gallery{sfx}.png"))))"""))
 nb.cells = cells
 nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
 nb.metadata["language_info"] = {"name": "python"}

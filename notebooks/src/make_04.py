@@ -54,7 +54,7 @@ policy_dir = str(weights / "policies") if quick else None
 methods = [m.strip() for m in methods.split(",") if m.strip()]
 n_starts = starts_per_map or (1 if quick else evaluation.STARTS_PER_MAP)
 test = maps_for("test", data_dir)
-labels = {m.map_id: m.paper_name or f"Map {i + 1}" for i, m in enumerate(test.maps)}
+labels = {m.map_id: m.paper_name or m.map_id for m in test.maps}  # as in Table II
 names = tables.paper_results()["method_names"]
 pred_label = predictor.replace(str(REPO_ROOT) + "/", "")
 eval_label = str(eval_dir).replace(str(REPO_ROOT) + "/", "")
@@ -74,13 +74,13 @@ episodes = evaluation.episodes_for(methods, starts, seed=seed_)
 spec = evaluation.RunSpec(out_dir=str(eval_dir), predictor=predictor, data_dir=data_dir,
                           code_version=evaluation.code_version(), kth=test.kth, policy_dir=policy_dir)
 t = time.perf_counter()
-before = len(evaluation.finished(eval_dir))
+keys = {e.key for e in episodes}
+before = keys & evaluation.finished(eval_dir)
 rows = evaluation.evaluate(episodes, spec, n_jobs=jobs)
 wall = time.perf_counter() - t
-keys = {e.key for e in episodes}
 rows = rows[[evaluation.row_key(r) in keys for r in rows.itertuples()]].copy()
 rows["key"] = [evaluation.row_key(r) for r in rows.itertuples()]
-print(f"{len(rows)} episodes ({len(keys & evaluation.finished(eval_dir)) - min(before, len(keys))} run now) in {wall:.1f} s")
+print(f"{len(rows)} episodes ({len(keys - before)} of them new) in {wall:.1f} s")
 rows.groupby("method")[["reward", "final_iou", "wall_time_s"]].mean().round(3)'''),
     nbf.v4.new_markdown_cell("## Table II"),
     nbf.v4.new_code_cell('''title = (f"{len(rows)} episodes ({n_starts} starts x {len(test.maps)} maps x {rows.method.nunique()} methods), "
@@ -92,7 +92,7 @@ rows["method"] = rows["method"].astype(str)
 paths = tables.write_table2(rows, table_dir, title)
 summary = tables.summarise(rows)
 (table_dir / "table2.tex").write_text(tables.latex_table2(summary))
-imp = tables.improvements(summary)
+imp = tables.improvements(summary, every_method=True)
 imp.to_csv(table_dir / "improvements.csv", index=False)
 rank = tables.ranking(summary)
 rank.to_csv(table_dir / "ranking.csv", index=False)
@@ -128,7 +128,7 @@ for method in order:
 p = viz.draw_trajectories(m2, items, fig_dir / f"trajectories_map2{sfx}.png")
 display(Image(filename=str(p)))'''),
     nbf.v4.new_markdown_cell("## The test maps (paper Fig. 3, drawn by notebook 00)"),
-    nbf.v4.new_code_cell('''p = fig_dir / "test_maps.png"
+    nbf.v4.new_code_cell('''p = fig_dir / f"test_maps{sfx}.png"
 display(Image(filename=str(p)) if p.exists() else Markdown("run notebooks/00_maps.ipynb first"))'''),
 ]
 nb = nbf.v4.new_notebook()

@@ -28,7 +28,8 @@ reevaluate = False  # delete the finished study episodes and run them again
 interactive = False  # show the playable interface at the end
 participant = "anonymous"  # recorded with a played session
 from_scratch = False  # as reevaluate'''),
-    nbf.v4.new_code_cell('''import shutil
+    nbf.v4.new_code_cell('''import json
+import shutil
 import time
 from pathlib import Path
 
@@ -86,8 +87,9 @@ policy_rows.to_csv(out_dir / "policy_rows.csv", index=False)
 print(f"{len(policy_rows)} study episodes in {wall:.1f} s")
 policy_rows.groupby(["row", "map"])["reward_user_study"].mean().unstack().round(0)'''),
     nbf.v4.new_markdown_cell("## Table I"),
-    nbf.v4.new_code_cell('''humans = us.load_sessions(sessions_dir)
-humans = humans[humans["map"].isin(set(labels.values()))]
+    nbf.v4.new_code_cell('''from mapexrl.config import Config
+humans = us.load_sessions(sessions_dir, maps_=labels, predictor=pred_label, starts=starts,
+                          budget=Config().episode.budget_steps, report=True)
 rows1 = pd.concat([policy_rows[["row", "map", "reward_user_study"]], humans[["row", "map", "reward_user_study"]]],
                   ignore_index=True)
 summary1 = tables.summarise_table1(rows1)
@@ -114,19 +116,20 @@ for method in methods:
         traj = evaluation.load_episode(folders["rounds_1_2"], r.key.iloc[0])["trajectory"]
         items.append((f"{tables.paper_results()['method_names'].get(method, method)}: {r.reward_user_study.iloc[0]:.0f}", traj))
         colours.append(palette.get(method, "k"))
-import json
-for i, f in enumerate(sorted(sessions_dir.glob("*.json")) if sessions_dir.is_dir() else []):
-    rec = json.loads(f.read_text())
-    if rec.get("done") and rec["map"] == m4.map_id and tuple(rec["start"]) == s0:
+human_colours = ["tab:green", "tab:orange", "tab:purple", "tab:olive", "tab:cyan", "tab:pink"]
+for f in humans[humans.map_id == m4.map_id]["file"]:
+    rec = json.loads((sessions_dir / f).read_text())
+    if tuple(rec["start"]) == s0 and rec["round"] in (1, 2):
         items.append((f"{rec['participant']} (R{rec['round']}): {rec['reward_user_study']:.0f}", np.asarray(rec["trajectory"])))
-        colours.append(["tab:green", "tab:orange", "tab:purple", "tab:olive"][i % 4])
+        colours.append(human_colours[(len(colours) - len(methods)) % len(human_colours)])
 p = viz.draw_trajectories(m4, items, fig_dir / f"user_study_map4{sfx}.png", ncols=1, colours=colours)
 display(Image(filename=str(p)))'''),
     nbf.v4.new_markdown_cell("## The study interface (paper Fig. 2)\n\nA screenshot-like figure of the interface after three MapEx choices on Map 1 (round 1, first start)."),
     nbf.v4.new_code_cell('''from mapexrl.planners import MapExPlanner
 m1 = smaps[0][0]
 pred = make_predictor(predictor, m1)
-demo = us.StudySession(m1, pred, starts["rounds_1_2"][m1.map_id][0], participant="demo", map_label="Map 1")
+demo = us.StudySession(m1, pred, starts["rounds_1_2"][m1.map_id][0], participant="demo",
+                       map_label=labels[m1.map_id], predictor_name=pred_label)
 planner = MapExPlanner()
 planner.reset(0)
 for _ in range(3):
@@ -143,7 +146,8 @@ display(Image(filename=str(p)))'''),
     m, label = smaps[0]
     start = starts[us.ROUND_SET[round_]][m.map_id][0]
     app = us.StudyApp(us.StudySession(m, make_predictor(predictor, m), start, round_=round_,
-                                      participant=participant, map_label=label), sessions_dir)
+                                      participant=participant, map_label=label,
+                                      predictor_name=pred_label), sessions_dir)
     display(app.widget)'''),
 ]
 nb = nbf.v4.new_notebook()
