@@ -5,6 +5,8 @@ Commands:
     draw        draw maps to PNG
     generate    write generated floor plans in MapEx format
     evaluate    run (method, map, start) episodes in parallel and build Table II
+    train       train a policy (mapexrl, no_pred: SAC; motion_primitive: PPO), resuming from
+                its last checkpoint when rerun
 """
 from __future__ import annotations
 
@@ -98,6 +100,24 @@ def _cmd_evaluate(args) -> int:
     return 0
 
 
+def _cmd_train(args) -> int:
+    import time as _time
+    from dataclasses import replace
+
+    from . import policies
+    algo = "ppo" if args.variant == "motion_primitive" else "sac"
+    cfg = replace(policies.PROFILES[algo][args.profile], seed=args.seed,
+                  **({"threads": args.threads} if args.threads else {}))
+    out = Path(args.out) if args.out else None
+    t = _time.perf_counter()
+    if algo == "sac":
+        path = policies.train_sac(out, variant=args.variant, cfg=cfg, data_dir=args.data)
+    else:
+        path = policies.train_ppo(out, cfg=cfg, data_dir=args.data)
+    print(f"{args.variant}: {path} ({_time.perf_counter() - t:.1f} s in this run)")
+    return 0
+
+
 argv_cache = None
 
 
@@ -136,6 +156,14 @@ def main(argv=None) -> int:
     p.add_argument("--backend", default="loky", choices=("loky", "ray"),
                    help="joblib backend; 'ray' runs the jobs on a Ray cluster")
     p.set_defaults(fn=_cmd_evaluate)
+    p = sub.add_parser("train", help="train a policy (resumes from its last checkpoint)")
+    p.add_argument("variant", choices=("mapexrl", "no_pred", "motion_primitive"))
+    p.add_argument("--profile", choices=("quick", "paper"), default="paper")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=None, help="torch threads (default: the profile's)")
+    p.add_argument("--out", help="run folder (default weights/policies/<variant>)")
+    p.add_argument("--data", help="folder of maps in MapEx format")
+    p.set_defaults(fn=_cmd_train)
     args = ap.parse_args(argv)
     try:
         return args.fn(args)

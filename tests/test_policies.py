@@ -138,3 +138,12 @@ def test_missing_policy_names_the_file(tmp_path):
     (tmp_path / "no_pred").mkdir()
     (tmp_path / "no_pred" / "policy.zip").write_bytes(b"x")
     assert missing_policy("no_pred", tmp_path) is None
+
+
+def test_cli_train_quick_ppo(tmp_path, capsys):
+    from mapexrl.cli import main
+    assert main(["train", "motion_primitive", "--profile", "quick", "--threads", "1",
+                 "--out", str(tmp_path / "mp")]) == 0
+    assert (tmp_path / "mp" / "policy.zip").exists()
+    info = json.loads((tmp_path / "mp" / "run.json").read_text())
+    assert info["num_timesteps"] == 200 and info["config"]["threads"] == 1

@@ -1,6 +1,7 @@
 """Which of the top-N slots does a trained frontier policy pick, and how often is it MapEx's pick?
 
     python tools/policy_choices.py [--method mapexrl] [--maps test] [--starts 3] [--predictor ensemble]
+                                   [--policy weights/policies/mapexrl/checkpoint/model.zip]
 
 Slots are ordered by prediction score (slot 0 = highest); MapEx picks the frontier of highest
 MapEx score. Prints the slot histogram and the agreement with MapEx per map. A diagnostic, not a
@@ -27,14 +28,21 @@ def main(argv=None) -> int:
     ap.add_argument("--maps", default="test")
     ap.add_argument("--starts", type=int, default=3)
     ap.add_argument("--predictor", default="ensemble")
+    ap.add_argument("--policy", help="a policy file to use instead of the committed one (e.g. a "
+                                     "checkpoint's model.zip)")
     args = ap.parse_args(argv)
-    planner = make_planner(args.method)
+    if args.policy:
+        from mapexrl import policies
+        cls = {"mapexrl": policies.SACFrontierPlanner, "no_pred": policies.NoPredPlanner}[args.method]
+        planner = cls(args.policy)
+    else:
+        planner = make_planner(args.method)
     ms = maps_for(args.maps).maps
     starts = evaluation.load_eval_starts(ms, args.starts)
     total = collections.Counter()
     for m in ms:
         sim = Simulator(m, make_predictor(args.predictor, m))
-        hist, agree, n = collections.Counter(), 0, 0
+        hist, agree, n, rewards = collections.Counter(), 0, 0, []
         for i, start in enumerate(starts[m.map_id]):
             planner.reset(i)
             sim.reset(start)
@@ -46,9 +54,10 @@ def main(argv=None) -> int:
                 agree += int(k == int(np.argmax(score)))
                 n += 1
                 sim.drive(d, k)
+            rewards.append(sim.reward)
         total.update(hist)
-        print(f"{m.paper_name or m.map_id}: {n} decisions, MapEx's pick {agree / max(n, 1):.0%}, "
-              f"slots {dict(sorted(hist.items()))}")
+        print(f"{m.paper_name or m.map_id}: reward {np.mean(rewards):.0f}, {n} decisions, "
+              f"MapEx's pick {agree / max(n, 1):.0%}, slots {dict(sorted(hist.items()))}")
     print(f"all maps: slots {dict(sorted(total.items()))}")
     return 0
 
