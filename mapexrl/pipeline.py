@@ -88,6 +88,44 @@ def _profile_paths(paths, profile: str) -> list[str]:
     return [p.format(suffix=suffix, weights=weights) for p in paths]
 
 
+@dataclass(frozen=True)
+class ProfileSetup:
+    """What the evaluation notebooks derive from their profile (see :func:`profile_setup`)."""
+
+    quick: bool
+    sfx: str
+    """``"_quick"`` for the quick profile, else empty: the suffix of its output files."""
+    weights: Path
+    predictor: str
+    """Predictor spec of the profile's ensemble (``"ensemble"`` or ``"ensemble:DIR"``)."""
+    policy_dir: str | None
+    """Folder of the profile's trained policies (None: the committed weights)."""
+    methods: tuple[str, ...]
+    """The requested methods whose policy exists (untrained ones are left out, with a warning)."""
+    untrained: dict
+    """Left-out method -> the missing policy file."""
+
+    @property
+    def pred_label(self) -> str:
+        return self.predictor.replace(str(REPO_ROOT) + "/", "")
+
+
+def profile_setup(profile: str, methods: str = "") -> ProfileSetup:
+    """Weights, predictor and policies of a profile, and which of ``methods`` (comma-separated)
+    can run; prints a warning naming each method left out for want of a trained policy."""
+    from .planners import missing_policy
+    quick = profile == "quick"
+    weights = REPO_ROOT / _profile_paths(["{weights}"], profile)[0]
+    predictor = f"ensemble:{weights / 'predictor'}" if quick else "ensemble"
+    policy_dir = str(weights / "policies") if quick else None
+    wanted = [m.strip() for m in methods.split(",") if m.strip()]
+    untrained = {m: p for m in wanted if (p := missing_policy(m, policy_dir)) is not None}
+    for m, path in untrained.items():
+        print(f"WARNING: {m} is left out: no trained policy at {path} (train it with notebook 02/03)")
+    return ProfileSetup(quick, "_quick" if quick else "", weights, predictor, policy_dir,
+                        tuple(m for m in wanted if m not in untrained), untrained)
+
+
 def stage_outputs(stage: Stage, profile: str) -> list[str]:
     return _profile_paths(stage.outputs, profile)
 

@@ -103,3 +103,17 @@ def test_only_and_reevaluate(tiny_stage, tmp_path, monkeypatch, capsys):
     assert (tmp_path / "out_paper.txt").read_text() != second
     timings = json.loads((tmp_path / "runs" / "timings.json").read_text())
     assert timings["tiny"]["reevaluate"] is True and timings["tiny"]["seconds"] > 0
+
+
+def test_profile_setup_leaves_out_untrained_methods(capsys):
+    quick = pipeline.profile_setup("quick", "mapex, no_such_weights_needed")
+    assert quick.sfx == "_quick" and quick.predictor.startswith("ensemble:")
+    assert quick.policy_dir.endswith("work/quick/policies")
+    paper = pipeline.profile_setup("paper", "mapex")
+    assert paper.predictor == "ensemble" and paper.policy_dir is None and paper.sfx == ""
+    assert paper.methods == ("mapex",) and paper.untrained == {}
+    from mapexrl.planners import missing_policy
+    if missing_policy("no_pred"):
+        s = pipeline.profile_setup("paper", "mapex,no_pred")
+        assert s.methods == ("mapex",) and "no_pred" in s.untrained
+        assert "no_pred is left out" in capsys.readouterr().out

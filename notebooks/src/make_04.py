@@ -39,35 +39,27 @@ from IPython.display import Image, Markdown, display
 
 from mapexrl import evaluation, tables, viz
 from mapexrl.config import REPO_ROOT
+from mapexrl.pipeline import profile_setup
 from mapexrl.sources import maps_for
 
-quick = profile == "quick"
-sfx = "_quick" if quick else ""
+setup = profile_setup(profile, methods)
+quick, sfx, predictor, policy_dir = setup.quick, setup.sfx, setup.predictor, setup.policy_dir
+methods, untrained, pred_label = list(setup.methods), setup.untrained, setup.pred_label
 fig_dir = Path(fig_dir or REPO_ROOT / "figures")
 results_dir = Path(results_dir or REPO_ROOT / "results")
 eval_dir = Path(eval_dir or (REPO_ROOT / "work" / "quick" / "evaluation" if quick
                              else results_dir / "evaluation" / "ensemble"))
 table_dir = results_dir / f"table2{sfx}"
-weights = REPO_ROOT / "work" / "quick" if quick else REPO_ROOT / "weights"
-predictor = f"ensemble:{weights / 'predictor'}" if quick else "ensemble"
-policy_dir = str(weights / "policies") if quick else None
-methods = [m.strip() for m in methods.split(",") if m.strip()]
 n_starts = starts_per_map or (1 if quick else evaluation.STARTS_PER_MAP)
 test = maps_for("test", data_dir)
 labels = {m.map_id: m.paper_name or m.map_id for m in test.maps}  # as in Table II
 names = tables.paper_results()["method_names"]
-pred_label = predictor.replace(str(REPO_ROOT) + "/", "")
 eval_label = str(eval_dir).replace(str(REPO_ROOT) + "/", "")
 display(Markdown(f"**Maps:** {'KTH floor plans' if test.kth else '**GENERATED floor plans (no KTH data found): not comparable to the paper**'}; "
                  f"{n_starts} starts per map; predictor `{pred_label}`; episodes in `{eval_label}`"))'''),
     nbf.v4.new_markdown_cell("## Run the episodes"),
     nbf.v4.new_code_cell('''if (reevaluate or from_scratch) and eval_dir.exists():
     shutil.rmtree(eval_dir)
-from mapexrl.planners import missing_policy
-untrained = {m: missing_policy(m, policy_dir) for m in methods if missing_policy(m, policy_dir)}
-for m, path in untrained.items():
-    print(f"WARNING: {m} is left out: no trained policy at {path} (train it with notebook 02/03)")
-methods = [m for m in methods if m not in untrained]
 starts = evaluation.load_eval_starts(test.maps, n_starts)
 seed_ = evaluation.STARTS_SEED if episode_seed is None else episode_seed
 episodes = evaluation.episodes_for(methods, starts, seed=seed_)

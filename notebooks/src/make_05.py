@@ -39,29 +39,22 @@ from IPython.display import Image, Markdown, display
 
 from mapexrl import evaluation, tables, user_study as us, viz
 from mapexrl.config import REPO_ROOT
+from mapexrl.pipeline import profile_setup
 from mapexrl.predictors import make_predictor
 from mapexrl.sources import maps_for
 
-quick = profile == "quick"
-sfx = "_quick" if quick else ""
+setup = profile_setup(profile, methods)
+quick, sfx, predictor, policy_dir = setup.quick, setup.sfx, setup.predictor, setup.policy_dir
+methods, pred_label = list(setup.methods), setup.pred_label
 fig_dir = Path(fig_dir or REPO_ROOT / "figures")
 results_dir = Path(results_dir or REPO_ROOT / "results")
 out_dir = results_dir / f"user_study{sfx}"
 sessions_dir = Path(sessions_dir or us.SESSIONS_DIR)
-weights = REPO_ROOT / "work" / "quick" if quick else REPO_ROOT / "weights"
-predictor = f"ensemble:{weights / 'predictor'}" if quick else "ensemble"
-policy_dir = str(weights / "policies") if quick else None
-methods = [m.strip() for m in methods.split(",") if m.strip()]
-from mapexrl.planners import missing_policy
-for m in [m for m in methods if missing_policy(m, policy_dir)]:
-    print(f"WARNING: {m} is left out: no trained policy at {missing_policy(m, policy_dir)}")
-methods = [m for m in methods if not missing_policy(m, policy_dir)]
 n = starts_per_set or (1 if quick else us.GROUPS)
 test = maps_for("test", data_dir)
 smaps = us.study_maps(test.maps)
 labels = {m.map_id: label for m, label in smaps}
 starts = us.load_study_starts([m for m, _ in smaps], groups=n)
-pred_label = predictor.replace(str(REPO_ROOT) + "/", "")
 display(Markdown(f"**Maps:** {'KTH floor plans' if test.kth else '**GENERATED floor plans (no KTH data found): not comparable to the paper**'}; "
                  f"study maps {', '.join(f'{l} ({i})' for i, l in labels.items())}; {n} starts per set"))
 pd.DataFrame([{"set": s, "map": labels[k], "starts (row, col)": [tuple(map(int, c)) for c in v]}
