@@ -17,7 +17,7 @@ def run(quick: bool = False) -> dict:
     out = {}
     for variant in ("mapexrl", "no_pred", "motion_primitive"):
         path = REPO_ROOT / "weights" / "policies" / variant / "run.json"
-        if not path.exists() or not (path.parent / "policy.zip").exists():
+        if not path.exists() or not (path.parent / "policy.pt").exists():
             continue
         info = json.loads(path.read_text())
         wall = info.get("train_time_s_last_session")

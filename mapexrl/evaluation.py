@@ -26,7 +26,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from .config import REPO_ROOT, Config
+from .config import POLICY_FILE, REPO_ROOT, Config
 from .maps import Map, load_map, sample_starts
 
 STARTS_VERSION = 1
@@ -148,7 +148,7 @@ class RunSpec:
     torch_threads: int = 1
     """Threads per worker for a torch predictor/policy (workers x threads <= cores)."""
     policy_dir: str | None = None
-    """Folder of trained policies (``<dir>/<variant>/policy.zip``); None: the committed weights."""
+    """Folder of trained policies (``<dir>/<variant>/policy.pt``); None: the committed weights."""
 
 
 @functools.lru_cache(maxsize=64)
@@ -176,7 +176,7 @@ def weights_tags(method: str, spec: "RunSpec") -> dict:
     tags = {"policy_sha": "", "predictor_sha": ""}
     if method in TRAINED:
         root = Path(spec.policy_dir) if spec.policy_dir else REPO_ROOT / "weights" / "policies"
-        tags["policy_sha"] = _sha([root / method / "policy.zip"])
+        tags["policy_sha"] = _sha([root / method / POLICY_FILE])
     if spec.predictor.startswith("ensemble"):
         folder = Path(spec.predictor.partition(":")[2] or REPO_ROOT / "weights" / "predictor")
         tags["predictor_sha"] = _sha([folder / "manifest.json"]

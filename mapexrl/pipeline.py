@@ -43,9 +43,9 @@ class Stage:
 
 
 #: the committed weights the evaluation stages depend on (a retrained policy reruns them)
-TRAINED_WEIGHTS = ("{weights}/predictor", "{weights}/policies/mapexrl/policy.zip",
-                   "{weights}/policies/no_pred/policy.zip",
-                   "{weights}/policies/motion_primitive/policy.zip")
+TRAINED_WEIGHTS = ("{weights}/predictor", "{weights}/policies/mapexrl/policy.pt",
+                   "{weights}/policies/no_pred/policy.pt",
+                   "{weights}/policies/motion_primitive/policy.pt")
 #: where stages write; the disk each stage takes is the growth of these folders
 OUTPUT_ROOTS = ("weights", "results", "figures", "work")
 
@@ -58,13 +58,13 @@ STAGES: tuple[Stage, ...] = (
                    "figures/predictor_loss{suffix}.png", "figures/predictor_gallery{suffix}.png",
                    "results/predictor/quality{suffix}.csv"), trains=True),
     Stage("02_train_mapexrl", "notebooks/02_train_mapexrl.ipynb",
-          outputs=("{weights}/policies/mapexrl/policy.zip", "figures/training_mapexrl{suffix}.png"),
+          outputs=("{weights}/policies/mapexrl/policy.pt", "figures/training_mapexrl{suffix}.png"),
           params=(("variant", "mapexrl"),), trains=True),
     Stage("02_train_no_pred", "notebooks/02_train_mapexrl.ipynb",
-          outputs=("{weights}/policies/no_pred/policy.zip", "figures/training_no_pred{suffix}.png"),
+          outputs=("{weights}/policies/no_pred/policy.pt", "figures/training_no_pred{suffix}.png"),
           params=(("variant", "no_pred"),), trains=True),
     Stage("03_train_motion_primitive", "notebooks/03_train_motion_primitive.ipynb",
-          outputs=("{weights}/policies/motion_primitive/policy.zip",
+          outputs=("{weights}/policies/motion_primitive/policy.pt",
                    "figures/training_motion_primitive{suffix}.png"), trains=True),
     Stage("04_evaluate", "notebooks/04_evaluate.ipynb",
           outputs=("results/table2{suffix}/table2.md", "results/table2{suffix}/table2.csv",

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .config import POLICY_FILE
 from .simulator import Decision, Simulator
 
 
@@ -102,10 +103,10 @@ PLANNERS: dict[str, Callable[[], Planner]] = {
 
 def _policy(cls_name: str, variant: str):
     """Lazy factory of a trained policy (importing SB3/torch only when asked for); with
-    ``policy_dir`` it loads ``<policy_dir>/<variant>/policy.zip`` instead of the committed one."""
+    ``policy_dir`` it loads ``<policy_dir>/<variant>/policy.pt`` instead of the committed one."""
     def make(policy_dir=None):
         from . import policies
-        path = Path(policy_dir) / variant / "policy.zip" if policy_dir else None
+        path = Path(policy_dir) / variant / POLICY_FILE if policy_dir else None
         return getattr(policies, cls_name)(path)
     make.__name__ = cls_name
     return make
@@ -124,14 +125,14 @@ def missing_policy(name: str, policy_dir=None) -> Path | None:
         return None
     from .config import REPO_ROOT
     root = Path(policy_dir) if policy_dir else REPO_ROOT / "weights" / "policies"
-    path = root / name / "policy.zip"
+    path = root / name / POLICY_FILE
     return None if path.exists() else path
 
 
 def make_planner(name: str, policy_dir=None) -> Planner:
     """The planner registered as ``name``, or ``"package.module:ClassName"`` for a planner of
     your own (a :class:`Planner` subclass constructible without arguments). ``policy_dir``: a
-    folder of trained policies (``<dir>/<variant>/policy.zip``) to use instead of the committed
+    folder of trained policies (``<dir>/<variant>/policy.pt``) to use instead of the committed
     weights (e.g. those of the quick profile)."""
     if ":" in name:
         import importlib

@@ -27,7 +27,7 @@ from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
-from .config import REPO_ROOT, Config
+from .config import POLICY_FILE, REPO_ROOT, Config
 from .planners import Planner
 
 WEIGHTS_ROOT = REPO_ROOT / "weights" / "policies"
@@ -176,9 +176,11 @@ def _train(algo_name: str, make_env, cfg, out_dir: Path, variant: str, progress:
     from stable_baselines3.common.monitor import Monitor
 
     out_dir = Path(out_dir)
-    final = out_dir / "policy.zip"
+    final = out_dir / POLICY_FILE
     if final.exists():
         return final
+    if (out_dir / "model.zip").exists():  # trained, policy not exported yet (interrupted)
+        return export_policy(out_dir / "model.zip", final)
     torch.set_num_threads(cfg.threads)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "run.json").write_text(json.dumps(_run_info(cfg, variant), indent=1))
@@ -213,15 +215,53 @@ def _train(algo_name: str, make_env, cfg, out_dir: Path, variant: str, progress:
         model.learn(total_timesteps=remaining, reset_num_timesteps=False,
                     callback=[_Progress(cfg.total_steps, f"{variant}", progress),
                               _Checkpoint(ckpt, cfg.checkpoint_every, replay)])
-    tmp = out_dir / "policy.tmp.zip"
+    tmp = out_dir / "model.tmp.zip"
     model.save(tmp, exclude=["replay_buffer"])
-    os.replace(tmp, final)
+    os.replace(tmp, out_dir / "model.zip")
     info = json.loads((out_dir / "run.json").read_text())
     info["train_time_s_last_session"] = round(time.perf_counter() - t, 1)
     info["cpu_time_s_last_session"] = round(time.process_time() - cpu, 1)  # all threads
     info["num_timesteps"] = int(model.num_timesteps)
     (out_dir / "run.json").write_text(json.dumps(info, indent=1))
-    return final
+    return export_policy(model, final)
+
+
+def export_policy(model, path: str | Path) -> Path:
+    """Write the policy of a trained SB3 model (or of its ``model.zip``) without the optimizer
+    state and the training data: what evaluation needs, a third of the full model's size. It is
+    the plain SB3 policy format (``SACPolicy.load`` / ``ActorCriticPolicy.load``)."""
+    if isinstance(model, (str, Path)):
+        from stable_baselines3 import PPO, SAC
+        from stable_baselines3.common.save_util import load_from_zip_file
+        data, _, _ = load_from_zip_file(model, device="cpu", load_data=True)
+        algo = SAC if "tau" in data else PPO  # an off-policy algorithm
+        model = algo.load(model, device="cpu")
+    path = Path(path)
+    tmp = path.with_suffix(".tmp")
+    model.policy.save(str(tmp))
+    os.replace(tmp, path)
+    return path
+
+
+def load_policy(path: str | Path, kind: str):
+    """A policy written by :func:`export_policy` (``kind`` "sac" or "ppo"), on the CPU; a clear
+    error names the file when it is missing or is not such a policy."""
+    from stable_baselines3.common.policies import MultiInputActorCriticPolicy
+    from stable_baselines3.sac.policies import MultiInputPolicy
+    path = Path(path)
+    notebook = {"sac": "notebooks/02_train_mapexrl.ipynb",
+                "ppo": "notebooks/03_train_motion_primitive.ipynb"}[kind]
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no trained policy; train it with {notebook} "
+                                f"(python -m mapexrl train)")
+    cls = MultiInputPolicy if kind == "sac" else MultiInputActorCriticPolicy
+    try:
+        policy = cls.load(str(path), device="cpu")
+    except Exception as err:  # a truncated download, a full model.zip, another algorithm
+        raise ValueError(f"{path}: not a trained {kind.upper()} policy ({type(err).__name__}: "
+                         f"{err}); retrain it with {notebook}") from None
+    policy.set_training_mode(False)
+    return policy
 
 
 def train_sac(out_dir: str | Path | None = None, variant: str = "mapexrl", cfg: SACConfig = SACConfig(),
@@ -257,15 +297,10 @@ class SACFrontierPlanner(Planner):
     name = "mapexrl"
     uses_prediction = True
     use_prediction = True
-    default_path = WEIGHTS_ROOT / "mapexrl" / "policy.zip"
+    default_path = WEIGHTS_ROOT / "mapexrl" / POLICY_FILE
 
     def __init__(self, path: str | Path | None = None, cfg: Config = Config()):
-        from stable_baselines3 import SAC
-        path = Path(path or self.default_path)
-        if not path.exists():
-            raise FileNotFoundError(f"{path}: no trained policy; train it with "
-                                    f"notebooks/02_train_mapexrl.ipynb (mapexrl.policies.train_sac)")
-        self.model = SAC.load(path, device="cpu")
+        self.model = load_policy(path or self.default_path, "sac")
         self.cfg = cfg
 
     def choose(self, decision) -> int:
@@ -283,25 +318,20 @@ class NoPredPlanner(SACFrontierPlanner):
     name = "no_pred"
     uses_prediction = False
     use_prediction = False
-    default_path = WEIGHTS_ROOT / "no_pred" / "policy.zip"
+    default_path = WEIGHTS_ROOT / "no_pred" / POLICY_FILE
 
 
 class MotionPrimitivePolicy(Planner):
     """The PPO motion-primitive policy; runs its own step loop (no frontier decisions)."""
 
     name = "motion_primitive"
-    default_path = WEIGHTS_ROOT / "motion_primitive" / "policy.zip"
+    default_path = WEIGHTS_ROOT / "motion_primitive" / POLICY_FILE
 
     def __init__(self, path: str | Path | None = None, deterministic: bool = False):
-        from stable_baselines3 import PPO
         #: sample the moves (seeded per episode) rather than take the most likely one: the
         #: argmax policy walks into a wall and stays there (docs/deviations.md)
         self.deterministic = deterministic
-        path = Path(path or self.default_path)
-        if not path.exists():
-            raise FileNotFoundError(f"{path}: no trained policy; train it with "
-                                    f"notebooks/03_train_motion_primitive.ipynb")
-        self.model = PPO.load(path, device="cpu")
+        self.model = load_policy(path or self.default_path, "ppo")
 
     def choose(self, decision) -> int:  # pragma: no cover - never called (own loop)
         raise NotImplementedError

@@ -121,7 +121,7 @@ def test_episodes_rerun_when_their_weights_change(tmp_path, monkeypatch):
     from mapexrl import planners
     pol = tmp_path / "policies" / "mapexrl"
     pol.mkdir(parents=True)
-    (pol / "policy.zip").write_bytes(b"first")
+    (pol / "policy.pt").write_bytes(b"first")
     spec = evaluation.RunSpec(out_dir=str(tmp_path / "out"), policy_dir=str(tmp_path / "policies"))
     ep = evaluation.Episode("mapexrl", "m", 0, (1, 1), 0)
     folder = tmp_path / "out" / "episodes"
@@ -129,7 +129,7 @@ def test_episodes_rerun_when_their_weights_change(tmp_path, monkeypatch):
     row = {"method": "mapexrl", **evaluation.weights_tags("mapexrl", spec)}
     (folder / f"{ep.key}.json").write_text(json.dumps(row))
     assert row["policy_sha"] and evaluation.stale(tmp_path / "out", [ep], spec) == []
-    (pol / "policy.zip").write_bytes(b"second")
+    (pol / "policy.pt").write_bytes(b"second")
     assert evaluation.stale(tmp_path / "out", [ep], spec) == [ep.key]
     # rows written before the tags existed count as current
     (folder / f"{ep.key}.json").write_text(json.dumps({"method": "mapexrl"}))

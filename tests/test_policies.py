@@ -46,13 +46,15 @@ def test_tiny_sac_trains_saves_and_loads(small_map, tmp_path):
     assert (tmp_path / "logs" / "progress.csv").exists()
     assert list((tmp_path / "logs").glob("events.out.tfevents*"))
     from stable_baselines3 import SAC
-    a, b = SAC.load(path, device="cpu"), SAC.load(path, device="cpu")
+    # the committed file is the policy alone, far smaller than the full model
+    assert path.name == "policy.pt" and path.stat().st_size < 0.7 * (tmp_path / "model.zip").stat().st_size
+    full, b = SAC.load(tmp_path / "model.zip", device="cpu"), policies.load_policy(path, "sac")
     # separate actor and critic encoders
-    assert a.policy.actor.features_extractor is not a.policy.critic.features_extractor
+    assert full.policy.actor.features_extractor is not full.policy.critic.features_extractor
     env = FrontierExplorationEnv(maps=[small_map])
     obs, _ = env.reset(seed=1)
     for _ in range(5):
-        x, _ = a.predict(obs, deterministic=True)
+        x, _ = full.predict(obs, deterministic=True)
         y, _ = b.predict(obs, deterministic=True)
         assert np.array_equal(x, y)
         obs, _, term, _, _ = env.step(x)
@@ -100,12 +102,12 @@ def test_resume_after_kill_9(tmp_path):
         time.sleep(0.2)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    assert not (out / "policy.zip").exists()
+    assert not (out / "policy.pt").exists()
     step = json.loads((out / "checkpoint" / "step.json").read_text())["num_timesteps"]
     assert 0 < step < 100 and (out / "checkpoint" / "replay_buffer.pkl").exists()
     subprocess.run(cmd, cwd=REPO, check=True)
     run = json.loads((out / "run.json").read_text())
-    assert run["num_timesteps"] == 100 and (out / "policy.zip").exists()
+    assert run["num_timesteps"] == 100 and (out / "policy.pt").exists()
 
 
 def test_ppo_smoke(small_map, tmp_path):
@@ -128,15 +130,32 @@ def test_ppo_smoke(small_map, tmp_path):
 
 def test_missing_policy_is_a_clear_error(tmp_path):
     with pytest.raises(FileNotFoundError, match="no trained policy"):
-        policies.SACFrontierPlanner(tmp_path / "nope.zip")
+        policies.SACFrontierPlanner(tmp_path / "nope.pt")
+    bad = tmp_path / "policy.pt"
+    bad.write_bytes(b"truncated")
+    with pytest.raises(ValueError, match=r"policy\.pt: not a trained PPO policy"):
+        policies.MotionPrimitivePolicy(bad)
+
+
+def test_export_is_resumed_from_the_full_model(small_map, tmp_path):
+    """Killed between the full model and the policy export: a rerun exports, does not retrain."""
+    path = tiny_sac(small_map, tmp_path, steps=30)
+    before = policies.load_policy(path, "sac").state_dict()
+    path.unlink()
+    mtime = (tmp_path / "model.zip").stat().st_mtime_ns
+    assert tiny_sac(small_map, tmp_path, steps=30) == path
+    assert (tmp_path / "model.zip").stat().st_mtime_ns == mtime  # not retrained
+    after = policies.load_policy(path, "sac").state_dict()
+    assert before.keys() == after.keys()
+    assert all(torch.equal(before[k], after[k]) for k in before)
 
 
 def test_missing_policy_names_the_file(tmp_path):
     from mapexrl.planners import missing_policy
     assert missing_policy("mapex", tmp_path) is None
-    assert missing_policy("no_pred", tmp_path) == tmp_path / "no_pred" / "policy.zip"
+    assert missing_policy("no_pred", tmp_path) == tmp_path / "no_pred" / "policy.pt"
     (tmp_path / "no_pred").mkdir()
-    (tmp_path / "no_pred" / "policy.zip").write_bytes(b"x")
+    (tmp_path / "no_pred" / "policy.pt").write_bytes(b"x")
     assert missing_policy("no_pred", tmp_path) is None
 
 
@@ -144,6 +163,6 @@ def test_cli_train_quick_ppo(tmp_path, capsys):
     from mapexrl.cli import main
     assert main(["train", "motion_primitive", "--profile", "quick", "--threads", "1",
                  "--out", str(tmp_path / "mp")]) == 0
-    assert (tmp_path / "mp" / "policy.zip").exists()
+    assert (tmp_path / "mp" / "policy.pt").exists()
     info = json.loads((tmp_path / "mp" / "run.json").read_text())
     assert info["num_timesteps"] == 200 and info["config"]["threads"] == 1
