@@ -177,10 +177,15 @@ def weights_tags(method: str, spec: "RunSpec") -> dict:
     if method in TRAINED:
         root = Path(spec.policy_dir) if spec.policy_dir else REPO_ROOT / "weights" / "policies"
         tags["policy_sha"] = _sha([root / method / POLICY_FILE])
-    if spec.predictor.startswith("ensemble"):
-        folder = Path(spec.predictor.partition(":")[2] or REPO_ROOT / "weights" / "predictor")
-        tags["predictor_sha"] = _sha([folder / "manifest.json"]
-                                     + sorted(folder.glob("member_*/weights.pt")))
+    if spec.predictor == "ensemble_held_out":  # one ensemble per building: all of them
+        folders = sorted((REPO_ROOT / "weights" / "predictor_held_out").glob("*/"))
+    elif spec.predictor.startswith("ensemble"):
+        folders = [Path(spec.predictor.partition(":")[2] or REPO_ROOT / "weights" / "predictor")]
+    else:
+        folders = []
+    if folders:
+        tags["predictor_sha"] = _sha([f for folder in folders for f in
+                                      [folder / "manifest.json", *sorted(folder.glob("member_*/weights.pt"))]])
     return tags
 
 

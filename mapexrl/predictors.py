@@ -106,6 +106,20 @@ def ensemble(weights_dir=None) -> Predictor:
     return _ENSEMBLES[key]
 
 
+def held_out_ensemble(m) -> Predictor:
+    """For map ``m``, the ensemble trained without any floor of its building (the leakage check
+    of ``python -m mapexrl.prediction.held_out``); a clear error when it has not been trained."""
+    from .maps import building_of
+    from .prediction.held_out import HELD_OUT_ROOT
+    building = building_of(m.map_id)
+    folder = HELD_OUT_ROOT / str(building)
+    if building is None or not (folder / "manifest.json").exists():
+        raise FileNotFoundError(
+            f"{folder}: no building-held-out ensemble for map {m.map_id}; train it with "
+            f"python -m mapexrl.prediction.held_out --building {building} --train")
+    return ensemble(folder)
+
+
 #: predictor factories by name: ``name -> (map -> Predictor)``. ``ensemble:DIR`` loads the
 #: ensemble of another weights folder (e.g. a building-held-out one).
 PREDICTORS = {
@@ -113,6 +127,7 @@ PREDICTORS = {
     "test_double": lambda m: fixed_test_double(m),
     "oracle": lambda m: FixedPredictor.oracle(m.ground_truth),
     "ensemble": lambda m: ensemble(),
+    "ensemble_held_out": held_out_ensemble,
 }
 
 

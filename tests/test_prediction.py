@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -149,3 +150,19 @@ def test_quality_helpers():
     assert t[4:9, 4:9].all() and t.sum() == 25
     assert auroc(np.array([0.1, 0.2, 0.9, 0.8]), np.array([0, 0, 1, 1])) == 1.0
     assert auroc(np.array([0.5, 0.5]), np.array([0, 1])) == 0.5
+
+
+def test_held_out_predictor_picks_the_building_ensemble(snapshots, tmp_path, monkeypatch):
+    """``ensemble_held_out`` gives each test map the ensemble that never saw its building."""
+    from types import SimpleNamespace
+
+    from mapexrl.prediction import held_out
+    from mapexrl.predictors import make_predictor
+    import shutil
+    root = make_ensemble(snapshots, tmp_path / "e")
+    shutil.copytree(root, tmp_path / "held" / "50052748")
+    monkeypatch.setattr(held_out, "HELD_OUT_ROOT", tmp_path / "held")
+    p = make_predictor("ensemble_held_out", SimpleNamespace(map_id="50052750"))
+    assert isinstance(p, EnsemblePredictor) and p.weights_dir == tmp_path / "held" / "50052748"
+    with pytest.raises(FileNotFoundError, match="--building 50015847 --train"):
+        make_predictor("ensemble_held_out", SimpleNamespace(map_id="50015847"))

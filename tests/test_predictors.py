@@ -20,9 +20,14 @@ def test_interface_contract(name, rng):
         from mapexrl.prediction.ensemble import DEFAULT_WEIGHTS
         if not (DEFAULT_WEIGHTS / "manifest.json").exists():
             pytest.skip("no committed ensemble weights (tests/test_prediction.py covers a tiny one)")
-    walls = random_walls(rng, (40, 50))
-    obs = random_observed(rng, walls, 0.5)
-    p = make_predictor(name, _Map(walls))
+    m = _Map(random_walls(rng, (40, 50)))
+    if name == "ensemble_held_out":  # one ensemble per building: a map of a held-out one
+        from mapexrl.prediction.held_out import HELD_OUT_ROOT
+        if not (HELD_OUT_ROOT / "50052748" / "manifest.json").exists():
+            pytest.skip("no committed held-out ensemble (tests/test_prediction.py covers one)")
+        m.map_id = "50052750"
+    obs = random_observed(rng, m.ground_truth, 0.5)
+    p = make_predictor(name, m)
     mean, var = p.predict(obs)
     assert mean.shape == obs.shape and var.shape == obs.shape
     assert mean.dtype == np.float32 and var.dtype == np.float32

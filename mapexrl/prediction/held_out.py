@@ -4,6 +4,11 @@
 maps of that building (the quality protocol of :mod:`.quality`) and writes
 ``results/predictor/held_out_<building>.{csv,md}`` with the command beside them. ``--train``
 first trains (or resumes) the held-out ensemble into ``weights/predictor_held_out/<building>``.
+
+``python -m mapexrl.prediction.held_out --summary`` gathers what the four buildings wrote into
+``results/predictor/held_out.{md,csv}``: the quality bars of both ensembles over all test maps,
+side by side, and the MapEx row of Table II with the main ensemble and with the building-held-out
+ones (``python -m mapexrl evaluate --methods mapex --maps test --predictor ensemble_held_out``).
 """
 from __future__ import annotations
 
@@ -13,7 +18,7 @@ import time
 from pathlib import Path
 
 from ..config import REPO_ROOT
-from ..maps import building_of
+from ..maps import building_of, split_ids
 from ..sources import maps_for
 from ..tables import df_to_markdown
 from .ensemble import DEFAULT_WEIGHTS, EnsemblePredictor, train_ensemble
@@ -22,12 +27,71 @@ from .quality import evaluate_quality, quality_table, test_snapshots
 HELD_OUT_ROOT = REPO_ROOT / "weights" / "predictor_held_out"
 
 
+def test_buildings() -> list[str]:
+    """The buildings of the test maps, in map order."""
+    return list(dict.fromkeys(building_of(m) for m in split_ids("test")))
+
+
+def summary(results=REPO_ROOT / "results") -> str:
+    """The leakage report over every test building (see the module docstring); returns its
+    markdown and writes ``held_out.{md,csv}`` beside the per-building files."""
+    import pandas as pd
+
+    from ..tables import summarise
+    out = Path(results) / "predictor"
+    missing = [b for b in test_buildings() if not (out / f"held_out_{b}.csv").exists()]
+    if missing:
+        raise FileNotFoundError(
+            f"{out}: no held-out quality for building(s) {', '.join(missing)}; run "
+            + "; ".join(f"python -m mapexrl.prediction.held_out --building {b} --train" for b in missing))
+    q = pd.concat([pd.read_csv(out / f"held_out_{b}.csv") for b in test_buildings()])
+    q.to_csv(out / "held_out.csv", index=False)
+    table = quality_table(q)[["observed", "thicken", "ensemble", "ensemble_held_out",
+                              "ensemble - observed", "ensemble_held_out - observed",
+                              "ensemble - thicken", "ensemble_held_out - thicken",
+                              "ensemble AUROC", "ensemble_held_out AUROC"]]
+    md = [f"# Leakage check: the main ensemble versus building-held-out ensembles\n",
+          f"Prediction IoU on the {q['map'].nunique()} test maps "
+          f"({q.groupby(['map', 'start_index', 'planner', 'level']).ngroups} snapshots); "
+          "`ensemble_held_out` is, for each test map, the ensemble trained without any floor of "
+          "its building.\n", df_to_markdown(table), ""]
+    rows = []
+    for predictor in ("ensemble", "ensemble_held_out"):
+        f = Path(results) / "evaluation" / predictor / "episodes.csv"
+        if f.exists():
+            df = pd.read_csv(f)
+            rows.append(df[df["method"] == "mapex"].assign(method=f"mapex ({predictor})"))
+    if len(rows) == 2:
+        s = summarise(pd.concat(rows))
+        s = s[s["metric"] == "reward"].pivot_table(index="method", columns="map", values="mean",
+                                                    sort=False)
+        md += ["## MapEx in Table II with each predictor (reward, 75 test episodes)\n",
+               df_to_markdown(s, digits=1), ""]
+    else:
+        md += ["MapEx with the held-out ensembles: not evaluated yet (`python -m mapexrl evaluate "
+               "--methods mapex --maps test --predictor ensemble_held_out`).", ""]
+    text = "\n".join(md)
+    (out / "held_out.md").write_text(text)
+    return text
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m mapexrl.prediction.held_out", description=__doc__)
-    ap.add_argument("--building", required=True, help="building id (see mapexrl/data/splits.json)")
+    ap.add_argument("--summary", action="store_true",
+                    help="gather every building's results into results/predictor/held_out.md")
+    ap.add_argument("--building", help="building id (see mapexrl/data/splits.json)")
     ap.add_argument("--train", action="store_true", help="train/resume the held-out ensemble first")
     ap.add_argument("--starts", type=int, default=3, help="fixed starts per test map")
     args = ap.parse_args(argv)
+    if args.summary:
+        try:
+            print(summary())
+        except FileNotFoundError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        return 0
+    if not args.building:
+        ap.error("give --building B (one of " + ", ".join(test_buildings()) + ") or --summary")
     weights = HELD_OUT_ROOT / args.building
     if args.train:
         train_ensemble(weights, profile="paper", seed=0, held_out_building=args.building)
