@@ -28,13 +28,19 @@ def main(argv=None) -> int:
     ap.add_argument("--maps", default="test")
     ap.add_argument("--starts", type=int, default=3)
     ap.add_argument("--predictor", default="ensemble")
-    ap.add_argument("--policy", help="a policy file to use instead of the committed one (e.g. a "
-                                     "checkpoint's model.zip)")
+    ap.add_argument("--policy", help="a policy.pt, or an SB3 model.zip (e.g. a checkpoint's), to "
+                                     "use instead of the committed policy")
     args = ap.parse_args(argv)
     if args.policy:
+        import tempfile
+        from pathlib import Path
+
         from mapexrl import policies
         cls = {"mapexrl": policies.SACFrontierPlanner, "no_pred": policies.NoPredPlanner}[args.method]
-        planner = cls(args.policy)
+        path = Path(args.policy)
+        if path.suffix == ".zip":  # a full SB3 model (a checkpoint): take its policy
+            path = policies.export_policy(path, Path(tempfile.mkdtemp()) / "policy.pt")
+        planner = cls(path)
     else:
         planner = make_planner(args.method)
     ms = maps_for(args.maps).maps
