@@ -50,6 +50,8 @@ def run(quick: bool = False, weights_dir=DEFAULT_WEIGHTS, prefix: str = "predict
         out[f"{prefix}_iou_at_{int(round(lv * 100))}"] = fig(piv.loc[lv, "ensemble"], "IoU")
         out[f"{prefix}_observed_iou_at_{int(round(lv * 100))}"] = fig(piv.loc[lv, "observed"], "IoU")
     out[f"{prefix}_variance_auroc"] = fig(np.nanmean(q.auroc), "AUROC", ">= 0.75")
+    out[f"{prefix}_variance_auroc_50cm"] = fig(np.nanmean(q.auroc_tol),
+                                               "AUROC, errors within the metric's 50 cm forgiven")
     if prefix == "predictor":
         # the quick profile from scratch: data generation (empty cache) and three members
         import tempfile

@@ -166,3 +166,25 @@ def test_held_out_predictor_picks_the_building_ensemble(snapshots, tmp_path, mon
     assert isinstance(p, EnsemblePredictor) and p.weights_dir == tmp_path / "held" / "50052748"
     with pytest.raises(FileNotFoundError, match="--building 50015847 --train"):
         make_predictor("ensemble_held_out", SimpleNamespace(map_id="50015847"))
+
+
+def test_quality_auroc_forgives_what_the_metric_forgives(small_map):
+    """Walls shifted by one cell are wrong cell by cell but right for the 50 cm metric; only a
+    hallucinated wall far from every true one stays wrong. Variance on that wall alone: the
+    tolerant AUROC is 1, the strict one is not."""
+    from mapexrl.metrics import dilate
+    from mapexrl.prediction.quality import evaluate_quality, quality_table
+    from mapexrl.predictors import FixedPredictor
+    gt = small_map.ground_truth
+    free = ~dilate(gt, 15) & small_map.building_mask
+    r, c = np.argwhere(free)[len(np.argwhere(free)) // 2]
+    blob = np.zeros_like(gt)
+    blob[r - 1:r + 2, c - 1:c + 2] = True
+    mean = (np.roll(gt, 1, axis=0) | blob).astype(np.float32)
+    snap = {"map": small_map.map_id, "start_index": 0, "planner": "none", "level": 0.2,
+            "coverage": 0.0, "observed": new_observed_map(small_map.shape)}
+    q = evaluate_quality([small_map], [snap], {"shifted": FixedPredictor(mean, blob.astype(np.float32))})
+    row = q[q.method == "shifted"].iloc[0]
+    assert row.auroc_tol == 1.0 and 0.5 <= row.auroc < 0.9
+    t = quality_table(q)
+    assert t.loc[0.2, "shifted AUROC (50 cm)"] == 1.0 and t.loc[0.2, "shifted - observed"] > 0

@@ -46,10 +46,12 @@ def summary(results=REPO_ROOT / "results") -> str:
             + "; ".join(f"python -m mapexrl.prediction.held_out --building {b} --train" for b in missing))
     q = pd.concat([pd.read_csv(out / f"held_out_{b}.csv") for b in test_buildings()])
     q.to_csv(out / "held_out.csv", index=False)
-    table = quality_table(q)[["observed", "thicken", "ensemble", "ensemble_held_out",
-                              "ensemble - observed", "ensemble_held_out - observed",
-                              "ensemble - thicken", "ensemble_held_out - thicken",
-                              "ensemble AUROC", "ensemble_held_out AUROC"]]
+    table = quality_table(q)
+    table = table[[c for c in ("observed", "thicken", "ensemble", "ensemble_held_out",
+                               "ensemble - observed", "ensemble_held_out - observed",
+                               "ensemble - thicken", "ensemble_held_out - thicken",
+                               "ensemble AUROC", "ensemble_held_out AUROC", "ensemble AUROC (50 cm)",
+                               "ensemble_held_out AUROC (50 cm)") if c in table]]
     md = [f"# Leakage check: the main ensemble versus building-held-out ensembles\n",
           f"Prediction IoU on the {q['map'].nunique()} test maps "
           f"({q.groupby(['map', 'start_index', 'planner', 'level']).ngroups} snapshots); "

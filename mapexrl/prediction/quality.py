@@ -14,6 +14,9 @@ paper's IoU for
 
 AUROC: among the unknown cells of the building, how well the ensemble variance ranks the cells where
 the binarised mean is wrong above those where it is right (Mann-Whitney U, ties counted half).
+``auroc`` counts a cell wrong when it differs from the ground truth; ``auroc_tol`` forgives what
+the IoU metric forgives: a predicted wall within the metric's dilation (50 cm) of a true wall, and
+a true wall within it of a predicted one, count as right.
 """
 from __future__ import annotations
 
@@ -97,11 +100,16 @@ def evaluate_quality(maps_: Sequence[Map], snapshots: list[dict], predictors: di
         rows.append({**base, "method": "thicken", "iou": metric(thicken_prediction(obs), obs)})
         rows.append({**base, "method": "coarse_oracle", "iou": metric(oracle[m.map_id], obs)})
         unknown = (obs == UNKNOWN) & m.building_mask
+        size = metric.cfg.dilation_cells
         for name, pred in predictors.items():
             mean, var = pred.predict(obs)
-            wrong = (mean >= 0.5) != m.ground_truth
+            walls = mean >= 0.5
+            wrong = walls != m.ground_truth
+            wrong_tol = ((walls & ~metric.ground_truth_dilated)
+                         | (m.ground_truth & ~dilate(walls, size)))
             rows.append({**base, "method": name, "iou": metric(mean, obs),
-                         "auroc": auroc(var[unknown], wrong[unknown])})
+                         "auroc": auroc(var[unknown], wrong[unknown]),
+                         "auroc_tol": auroc(var[unknown], wrong_tol[unknown])})
     return pd.DataFrame(rows)
 
 
@@ -119,4 +127,9 @@ def quality_table(df: pd.DataFrame) -> pd.DataFrame:
                                                      values="auroc", aggfunc="mean")
         for col in au.columns:
             out[f"{col} AUROC"] = au[col]
+    if "auroc_tol" in df:
+        au = df.dropna(subset=["auroc_tol"]).pivot_table(index="level", columns="method",
+                                                         values="auroc_tol", aggfunc="mean")
+        for col in au.columns:
+            out[f"{col} AUROC (50 cm)"] = au[col]
     return out
