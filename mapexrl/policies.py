@@ -184,15 +184,22 @@ def _train(algo_name: str, make_env, cfg, out_dir: Path, variant: str, progress:
     torch.set_num_threads(cfg.threads)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "run.json").write_text(json.dumps(_run_info(cfg, variant), indent=1))
-    env = Monitor(make_env(), str(out_dir / "monitor"), allow_early_resets=True)
+    ckpt = out_dir / "checkpoint"
+    resuming = (ckpt / "model.zip").exists()
+    # a resumed run appends to the episode log, and keeps the CSV log of the earlier invocation
+    # (SB3 truncates progress.csv); TensorBoard writes one event file per invocation anyway
+    env = Monitor(make_env(), str(out_dir / "monitor"), allow_early_resets=True,
+                  override_existing=not resuming)
+    old_csv = out_dir / "logs" / "progress.csv"
+    if resuming and old_csv.exists() and old_csv.stat().st_size:
+        os.replace(old_csv, out_dir / "logs" / f"progress.{time.strftime('%Y%m%dT%H%M%S')}.csv")
     algo = SAC if algo_name == "sac" else PPO
     policy_kwargs = dict(features_extractor_class=MapEncoderExtractor,
                          features_extractor_kwargs=dict(channels=tuple(cfg.cnn_channels),
                                                         map_features=cfg.map_features),
                          net_arch=list(cfg.net_arch))
-    ckpt = out_dir / "checkpoint"
     replay = algo_name == "sac"
-    if (ckpt / "model.zip").exists():
+    if resuming:
         model = algo.load(ckpt / "model.zip", env=env, device="cpu")
         if replay and (ckpt / "replay_buffer.pkl").exists():
             model.load_replay_buffer(ckpt / "replay_buffer.pkl")
@@ -224,6 +231,32 @@ def _train(algo_name: str, make_env, cfg, out_dir: Path, variant: str, progress:
     info["num_timesteps"] = int(model.num_timesteps)
     (out_dir / "run.json").write_text(json.dumps(info, indent=1))
     return export_policy(model, final)
+
+
+def training_log(run_dir: str | Path) -> "pd.DataFrame":
+    """Every scalar SB3 logged for a run, from its TensorBoard event files: columns ``step``
+    (environment steps), ``tag`` (e.g. ``rollout/ep_rew_mean``), ``value``, ``wall_time`` and
+    ``invocation`` (0, 1, ... for a run resumed after interruptions). Where an interrupted
+    invocation logged past the checkpoint the next one resumed from, the later values are kept."""
+    import pandas as pd
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    files = sorted(Path(run_dir, "logs").glob("events.out.tfevents.*"),
+                   key=lambda f: float(f.name.split(".")[3]))  # by creation time
+    frames = []
+    for k, f in enumerate(files):
+        acc = EventAccumulator(str(f), size_guidance={"scalars": 0})
+        acc.Reload()
+        rows = [(e.step, tag, e.value, e.wall_time) for tag in acc.Tags()["scalars"]
+                for e in acc.Scalars(tag)]
+        frames.append(pd.DataFrame(rows, columns=["step", "tag", "value", "wall_time"]).assign(invocation=k))
+    if not frames:
+        return pd.DataFrame(columns=["step", "tag", "value", "wall_time", "invocation"])
+    for k in range(len(frames) - 1):  # drop what a later invocation redid
+        later = [fr.step.min() for fr in frames[k + 1:] if len(fr)]
+        if later:
+            frames[k] = frames[k][frames[k].step < min(later)]
+    return pd.concat(frames, ignore_index=True).sort_values(["tag", "step"], ignore_index=True)
 
 
 def export_policy(model, path: str | Path) -> Path:

@@ -105,9 +105,15 @@ def test_resume_after_kill_9(tmp_path):
     assert not (out / "policy.pt").exists()
     step = json.loads((out / "checkpoint" / "step.json").read_text())["num_timesteps"]
     assert 0 < step < 100 and (out / "checkpoint" / "replay_buffer.pkl").exists()
+    episodes_before = (out / "monitor.monitor.csv").read_text()
     subprocess.run(cmd, cwd=REPO, check=True)
     run = json.loads((out / "run.json").read_text())
     assert run["num_timesteps"] == 100 and (out / "policy.pt").exists()
+    # the resumed run appends to the episode log of the killed one (nothing lost)
+    assert (out / "monitor.monitor.csv").read_text().startswith(episodes_before)
+    log = policies.training_log(out)
+    assert len(list((out / "logs").glob("events.out.tfevents.*"))) == 2
+    assert log.step.max() > step and (log.tag == "rollout/ep_rew_mean").any()
 
 
 def test_ppo_smoke(small_map, tmp_path):

@@ -20,18 +20,30 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 from mapexrl.viz import save
 
-mon = pd.read_csv(out_dir / "monitor.monitor.csv", skiprows=1)
-fig, ax = plt.subplots(figsize=(6, 3.5))
-ax.plot(mon.index + 1, mon.r, ".", alpha=0.3, label="episode reward")
-ax.plot(mon.index + 1, mon.r.rolling(20, min_periods=1).mean(), label="mean of the last 20")
-ax.set_xlabel("training episode")
+# every scalar SB3 logged, from the TensorBoard files of all invocations (a resumed run included)
+log = policies.training_log(out_dir)
+rew = log[log.tag == "rollout/ep_rew_mean"]
+second = next((t for t in ("train/ent_coef", "train/entropy_loss") if (log.tag == t).any()), None)
+fig, axes = plt.subplots(1, 2 if second else 1, figsize=(10 if second else 6, 3.5), squeeze=False)
+ax = axes[0, 0]
+for k, g in rew.groupby("invocation"):
+    ax.plot(g.step, g.value, "-", lw=1.5, color="C0", label="mean episode reward (last 100)" if k == 0 else None)
+for s0 in rew.groupby("invocation").step.min().iloc[1:]:
+    ax.axvline(s0, color="0.6", ls=":", lw=1)
+ax.set_xlabel("environment steps" + (" (decisions)" if variant != "motion_primitive" else ""))
 ax.set_ylabel(REWARD_LABEL)
-ax.set_title(TITLE, fontsize=9)
+ax.set_title(TITLE + (f" ({rew.invocation.nunique()} invocations: dotted = resumed)" if rew.invocation.nunique() > 1 else ""), fontsize=9)
 ax.grid(alpha=0.3)
 ax.legend(fontsize=8)
+if second:
+    g = log[log.tag == second]
+    axes[0, 1].plot(g.step, g.value, color="C1")
+    axes[0, 1].set_xlabel("environment steps")
+    axes[0, 1].set_title(second, fontsize=9)
+    axes[0, 1].grid(alpha=0.3)
 path = save(fig, fig_dir / f"{FIG_NAME}{'_quick' if quick else ''}.png")
 display(Image(filename=str(path)))
-print(f"{len(mon)} episodes, last-20 mean reward {mon.r.tail(20).mean():.1f}")'''
+print(f"{len(rew)} logged points up to step {rew.step.max()}; last mean episode reward {rew.value.iloc[-1]:.1f}")'''
 
 write([
     nbf.v4.new_markdown_cell("""# 02 · Train MapExRL (SAC) or the No-Pred ablation
@@ -99,5 +111,5 @@ cfg = replace(policies.PROFILES["ppo"][profile], seed=seed)
 t = time.perf_counter()
 policies.train_ppo(out_dir, cfg=cfg, data_dir=data_dir)
 print(f"this run: {time.perf_counter() - t:.1f} s; weights in {out_dir}")'''),
-    nbf.v4.new_code_cell('REWARD_LABEL = "shaping reward (new cells - collisions)"\nTITLE = "PPO training, motion primitives"\nFIG_NAME = "training_motion_primitive"\n' + curve),
+    nbf.v4.new_code_cell('variant = "motion_primitive"\nREWARD_LABEL = "shaping reward (new cells - collisions)"\nTITLE = "PPO training, motion primitives"\nFIG_NAME = "training_motion_primitive"\n' + curve),
 ], "notebooks/03_train_motion_primitive.ipynb")
