@@ -20,7 +20,7 @@ def run(quick: bool = False) -> dict:
         if not path.exists() or not (path.parent / "policy.pt").exists():
             continue
         info = json.loads(path.read_text())
-        wall = info.get("train_time_s_last_session")
+        wall = info.get("train_time_s", info.get("train_time_s_last_session"))  # all invocations
         if wall is not None:
             paused = info.get("paused_s", 0.0)
             out[f"train_{variant}_wall_h"] = fig(wall / 3600, f"h wall (recorded at training; "

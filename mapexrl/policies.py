@@ -140,19 +140,36 @@ class _Progress(BaseCallback):
 
 
 class _Checkpoint(BaseCallback):
-    """Atomic checkpoints: model (+ replay buffer for off-policy algorithms) + step count."""
+    """Atomic checkpoints: model (+ replay buffer for off-policy algorithms) + step count + the
+    training wall and CPU time up to the checkpoint, summed over invocations (``clock``)."""
 
-    def __init__(self, folder: Path, every: int, replay: bool):
+    def __init__(self, folder: Path, every: int, replay: bool, clock: "_Clock"):
         super().__init__()
-        self.folder, self.every, self.replay = folder, every, replay
+        self.folder, self.every, self.replay, self.clock = folder, every, replay, clock
 
     def _on_step(self) -> bool:
         if self.model.num_timesteps % self.every == 0:
-            save_checkpoint(self.model, self.folder, self.replay)
+            save_checkpoint(self.model, self.folder, self.replay,
+                            {**self.clock.totals(), "invocations": self.clock.invocations})
         return True
 
 
-def save_checkpoint(model, folder: Path, replay: bool) -> None:
+class _Clock:
+    """Wall and CPU time of a run across invocations: what the checkpoint it resumed from had
+    recorded plus this invocation's (the time lost after the last checkpoint of a killed
+    invocation is not counted: it was redone)."""
+
+    def __init__(self, before: dict):
+        self.wall0, self.cpu0 = float(before.get("wall_s", 0.0)), float(before.get("cpu_s", 0.0))
+        self.invocations = int(before.get("invocations", 0)) + 1
+        self.t, self.cpu = time.perf_counter(), time.process_time()
+
+    def totals(self) -> dict:
+        return {"wall_s": round(self.wall0 + time.perf_counter() - self.t, 1),
+                "cpu_s": round(self.cpu0 + time.process_time() - self.cpu, 1)}
+
+
+def save_checkpoint(model, folder: Path, replay: bool, times: dict | None = None) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     tmp = folder / "model.tmp.zip"
     model.save(tmp)
@@ -161,7 +178,8 @@ def save_checkpoint(model, folder: Path, replay: bool) -> None:
         model.save_replay_buffer(tmp_rb)
         os.replace(tmp_rb, folder / "replay_buffer.pkl")
     os.replace(tmp, folder / "model.zip")
-    (folder / "step.json").write_text(json.dumps({"num_timesteps": int(model.num_timesteps)}))
+    (folder / "step.json").write_text(json.dumps({"num_timesteps": int(model.num_timesteps),
+                                                  **(times or {})}))
 
 
 def _run_info(cfg, variant: str) -> dict:
@@ -218,16 +236,21 @@ def _train(algo_name: str, make_env, cfg, out_dir: Path, variant: str, progress:
     model.set_logger(configure(str(out_dir / "logs"), ["csv", "tensorboard"]))
     remaining = cfg.total_steps - model.num_timesteps
     t, cpu = time.perf_counter(), time.process_time()
+    before = json.loads((ckpt / "step.json").read_text()) if resuming and (ckpt / "step.json").exists() else {}
+    clock = _Clock(before)
     if remaining > 0:
         model.learn(total_timesteps=remaining, reset_num_timesteps=False,
                     callback=[_Progress(cfg.total_steps, f"{variant}", progress),
-                              _Checkpoint(ckpt, cfg.checkpoint_every, replay)])
+                              _Checkpoint(ckpt, cfg.checkpoint_every, replay, clock)])
     tmp = out_dir / "model.tmp.zip"
     model.save(tmp, exclude=["replay_buffer"])
     os.replace(tmp, out_dir / "model.zip")
     info = json.loads((out_dir / "run.json").read_text())
     info["train_time_s_last_session"] = round(time.perf_counter() - t, 1)
     info["cpu_time_s_last_session"] = round(time.process_time() - cpu, 1)  # all threads
+    totals = clock.totals()  # every invocation (the redone part of a killed one excluded)
+    info["train_time_s"], info["cpu_time_s"] = totals["wall_s"], totals["cpu_s"]
+    info["invocations"] = int(before.get("invocations", 0)) + 1
     info["num_timesteps"] = int(model.num_timesteps)
     (out_dir / "run.json").write_text(json.dumps(info, indent=1))
     return export_policy(model, final)

@@ -103,12 +103,16 @@ def test_resume_after_kill_9(tmp_path):
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert not (out / "policy.pt").exists()
-    step = json.loads((out / "checkpoint" / "step.json").read_text())["num_timesteps"]
+    at_kill = json.loads((out / "checkpoint" / "step.json").read_text())
+    step = at_kill["num_timesteps"]
     assert 0 < step < 100 and (out / "checkpoint" / "replay_buffer.pkl").exists()
     episodes_before = (out / "monitor.monitor.csv").read_text()
     subprocess.run(cmd, cwd=REPO, check=True)
     run = json.loads((out / "run.json").read_text())
     assert run["num_timesteps"] == 100 and (out / "policy.pt").exists()
+    # training time summed over both invocations
+    assert run["invocations"] == 2 and run["train_time_s"] > at_kill["wall_s"] > 0
+    assert run["train_time_s"] > run["train_time_s_last_session"]
     # the resumed run appends to the episode log of the killed one (nothing lost)
     assert (out / "monitor.monitor.csv").read_text().startswith(episodes_before)
     log = policies.training_log(out)
