@@ -83,7 +83,12 @@ def _cmd_evaluate(args) -> int:
     out = Path(args.out or REPO_ROOT / "results" / "evaluation" / args.predictor)
     spec = evaluation.RunSpec(out_dir=str(out), predictor=args.predictor,
                               data_dir=str(args.data) if args.data else None,
-                              code_version=evaluation.code_version(), kth=kth)
+                              code_version=evaluation.code_version(), kth=kth,
+                              policy_dir=str(args.policy_dir) if args.policy_dir else None)
+    from .planners import missing_policy
+    absent = [str(missing_policy(m, args.policy_dir)) for m in methods if missing_policy(m, args.policy_dir)]
+    if absent:
+        raise FileNotFoundError(f"no trained policy: {', '.join(absent)} (python -m mapexrl train <variant>)")
     episodes = evaluation.episodes_for(methods, starts, seed=args.seed)
     t = _time.perf_counter()
     df = evaluation.evaluate(episodes, spec, n_jobs=args.jobs, backend=args.backend)
@@ -152,6 +157,8 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=evaluation_seed(),
                    help="seed of drawn starts and of the episodes")
     p.add_argument("--out", help="output folder (default results/evaluation/<predictor>)")
+    p.add_argument("--policy-dir", help="folder of trained policies (<dir>/<variant>/policy.pt) to "
+                                        "use instead of the committed weights/policies")
     p.add_argument("--jobs", type=int, default=-1, help="worker processes (-1 = all cores)")
     p.add_argument("--backend", default="loky", choices=("loky", "ray"),
                    help="joblib backend; 'ray' runs the jobs on a Ray cluster")
@@ -167,6 +174,6 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         return args.fn(args)
-    except (maps.MapFormatError, maps.MapsNotFoundError, ValueError) as exc:
+    except (maps.MapFormatError, maps.MapsNotFoundError, ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
