@@ -78,6 +78,10 @@ def _cmd_evaluate(args) -> int:
         raise ValueError(f"unknown method(s) {', '.join(unknown)}; known: {', '.join(sorted(PLANNERS))}")
     if args.predictor not in PREDICTORS and not args.predictor.startswith("ensemble:"):
         raise ValueError(f"unknown predictor {args.predictor!r}; known: {', '.join(sorted(PREDICTORS))}")
+    from .planners import missing_policy
+    absent = [str(missing_policy(m, args.policy_dir)) for m in methods if missing_policy(m, args.policy_dir)]
+    if absent:
+        raise FileNotFoundError(f"no trained policy: {', '.join(absent)} (python -m mapexrl train <variant>)")
     ms, kth = _select_maps(args.maps, args.data)
     starts = evaluation.load_eval_starts(ms, n=args.starts, seed=args.seed)
     out = Path(args.out or REPO_ROOT / "results" / "evaluation" / args.predictor)
@@ -85,10 +89,6 @@ def _cmd_evaluate(args) -> int:
                               data_dir=str(args.data) if args.data else None,
                               code_version=evaluation.code_version(), kth=kth,
                               policy_dir=str(args.policy_dir) if args.policy_dir else None)
-    from .planners import missing_policy
-    absent = [str(missing_policy(m, args.policy_dir)) for m in methods if missing_policy(m, args.policy_dir)]
-    if absent:
-        raise FileNotFoundError(f"no trained policy: {', '.join(absent)} (python -m mapexrl train <variant>)")
     episodes = evaluation.episodes_for(methods, starts, seed=args.seed)
     t = _time.perf_counter()
     df = evaluation.evaluate(episodes, spec, n_jobs=args.jobs, backend=args.backend)

@@ -176,3 +176,11 @@ def test_cli_train_quick_ppo(tmp_path, capsys):
     assert (tmp_path / "mp" / "policy.pt").exists()
     info = json.loads((tmp_path / "mp" / "run.json").read_text())
     assert info["num_timesteps"] == 200 and info["config"]["threads"] == 1
+
+
+def test_cli_evaluate_names_a_missing_policy(tmp_path, capsys):
+    from mapexrl.cli import main
+    assert main(["evaluate", "--methods", "mapexrl", "--policy-dir", str(tmp_path),
+                 "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "no trained policy" in err and str(tmp_path / "mapexrl" / "policy.pt") in err
