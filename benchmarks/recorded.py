@@ -24,8 +24,10 @@ def run(quick: bool = False) -> dict:
         if wall is not None:
             paused = info.get("paused_s", 0.0)
             out[f"train_{variant}_wall_h"] = fig(wall / 3600, f"h wall (recorded at training; "
-                                                 f"{paused / 60:.0f} min of it paused)",
-                                                 "<= 3 h" if variant != "motion_primitive" else None)
+                                                 f"{paused / 60:.0f} min of it paused)")
+            # the bar counts the run's own time: not the pauses it spent stopped for other jobs
+            out[f"train_{variant}_unpaused_h"] = fig((wall - paused) / 3600, "h wall, pauses excluded",
+                                                     "<= 3 h" if variant != "motion_primitive" else None)
             steps = info["num_timesteps"]
             out[f"train_{variant}_steps_per_s"] = fig(steps / max(wall - paused, 1e-9),
                                                       "environment steps/s (unpaused)")
@@ -39,7 +41,8 @@ def run(quick: bool = False) -> dict:
         imp = REPO_ROOT / "results" / "table2" / "improvements.csv"
         if imp.exists():
             for r in pd.read_csv(imp).itertuples():
-                if pd.notna(r.ours_percent):
+                # the combined figures are the paper's quoted ones (its text's rounding)
+                if pd.notna(r.ours_percent) and (r.quoted or not r.comparison.endswith(", Combined")):
                     key = "table2_improvement_" + r.comparison.lower().replace(", ", "_").replace(" ", "_")
-                    out[key] = fig(r.ours_percent, f"% (paper +{r.paper_percent:g} %)")
+                    out[key] = fig(r.ours_percent, f"% (paper {r.paper_percent:+.1f} %)")
     return out
