@@ -43,7 +43,10 @@ if second:
     axes[0, 1].grid(alpha=0.3)
 path = save(fig, fig_dir / f"{FIG_NAME}{'_quick' if quick else ''}.png")
 display(Image(filename=str(path)))
-print(f"{len(rew)} logged points up to step {rew.step.max()}; last mean episode reward {rew.value.iloc[-1]:.1f}")'''
+if len(rew):
+    print(f"{len(rew)} logged points up to step {rew.step.max()}; last mean episode reward {rew.value.iloc[-1]:.1f}")
+else:
+    print("no training episode finished within the logged steps (a very short run): no reward curve")'''
 
 write([
     nbf.v4.new_markdown_cell("""# 02 · Train MapExRL (SAC) or the No-Pred ablation
