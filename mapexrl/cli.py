@@ -78,10 +78,16 @@ def _cmd_evaluate(args) -> int:
         raise ValueError(f"unknown method(s) {', '.join(unknown)}; known: {', '.join(sorted(PLANNERS))}")
     if args.predictor not in PREDICTORS and not args.predictor.startswith("ensemble:"):
         raise ValueError(f"unknown predictor {args.predictor!r}; known: {', '.join(sorted(PREDICTORS))}")
+    if args.policy_dir and not args.out:
+        # episode files are keyed by method, map and start: other policies in the default folder
+        # would replace the committed episodes of the same methods
+        raise ValueError("--policy-dir needs --out (a folder of its own for these episodes)")
     from .planners import missing_policy
-    absent = [str(missing_policy(m, args.policy_dir)) for m in methods if missing_policy(m, args.policy_dir)]
+    absent = {m: missing_policy(m, args.policy_dir) for m in methods}
+    absent = {m: p for m, p in absent.items() if p}
     if absent:
-        raise FileNotFoundError(f"no trained policy: {', '.join(absent)} (python -m mapexrl train <variant>)")
+        raise ValueError("no trained policy: " + "; ".join(
+            f"{p} (python -m mapexrl train {m})" for m, p in absent.items()))
     ms, kth = _select_maps(args.maps, args.data)
     starts = evaluation.load_eval_starts(ms, n=args.starts, seed=args.seed)
     out = Path(args.out or REPO_ROOT / "results" / "evaluation" / args.predictor)
@@ -174,6 +180,6 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         return args.fn(args)
-    except (maps.MapFormatError, maps.MapsNotFoundError, ValueError, FileNotFoundError) as exc:
+    except (maps.MapFormatError, maps.MapsNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -13,9 +13,10 @@ from pathlib import Path
 #: Root of the repository (the folder holding ``pyproject.toml``).
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
-#: Environment variable naming the folder of maps in MapEx format.
-#: file name of a trained policy (an SB3 policy without optimizer state: what evaluation loads)
+#: File name of a trained policy (an SB3 policy without optimizer state: what evaluation loads).
 POLICY_FILE = "policy.pt"
+
+#: Environment variable naming the folder of maps in MapEx format.
 DATA_ENV_VAR = "MAPEXRL_DATA"
 
 #: Where the KTH maps are looked for when neither an argument nor the variable names a folder.

@@ -168,7 +168,7 @@ def _sha(paths: Sequence[Path]) -> str:
     return hashlib.sha256("".join(parts).encode()).hexdigest()[:12]
 
 
-def weights_tags(method: str, spec: "RunSpec") -> dict:
+def weights_tags(method: str, spec: "RunSpec", map_id: str | None = None) -> dict:
     """Content hashes of the weights an episode depends on: the trained policy (for MapExRL,
     No-Pred, Motion Primitive) and the ensemble (for an ``ensemble`` predictor). Stored in each
     row; a finished episode whose weights changed since is run again."""
@@ -177,8 +177,10 @@ def weights_tags(method: str, spec: "RunSpec") -> dict:
     if method in TRAINED:
         root = Path(spec.policy_dir) if spec.policy_dir else REPO_ROOT / "weights" / "policies"
         tags["policy_sha"] = _sha([root / method / POLICY_FILE])
-    if spec.predictor == "ensemble_held_out":  # one ensemble per building: all of them
-        folders = sorted((REPO_ROOT / "weights" / "predictor_held_out").glob("*/"))
+    if spec.predictor == "ensemble_held_out":  # one ensemble per building: the map's
+        from .maps import building_of
+        from .prediction.held_out import HELD_OUT_ROOT
+        folders = [HELD_OUT_ROOT / str(building_of(map_id) if map_id else None)]
     elif spec.predictor.startswith("ensemble"):
         folders = [Path(spec.predictor.partition(":")[2] or REPO_ROOT / "weights" / "predictor")]
     else:
@@ -209,7 +211,7 @@ def run_job(ep: Episode, spec: RunSpec, cfg: Config = Config()) -> dict:
            **{k: v for k, v in summary.items() if k not in ("map", "start_row", "start_col")},
            "wall_time_s": time.perf_counter() - t, "code_version": spec.code_version,
            "kth": spec.kth, "predictor_precision": getattr(sim.predictor, "precision", ""),
-           **weights_tags(ep.method, spec)}
+           **weights_tags(ep.method, spec, ep.map_id)}
     folder = Path(spec.out_dir) / "episodes"
     log = sim.log
     _atomic_write(folder / f"{ep.key}.npz", lambda tmp: np.savez_compressed(
@@ -231,7 +233,7 @@ def stale(out_dir: str | Path, episodes: Iterable[Episode], spec: "RunSpec") -> 
         if not path.exists():
             continue
         row = json.loads(path.read_text())
-        now = weights_tags(ep.method, spec)
+        now = weights_tags(ep.method, spec, ep.map_id)
         if any(k in row and row[k] != v for k, v in now.items()):
             out.append(ep.key)
     return out

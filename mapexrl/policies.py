@@ -178,8 +178,9 @@ def save_checkpoint(model, folder: Path, replay: bool, times: dict | None = None
         model.save_replay_buffer(tmp_rb)
         os.replace(tmp_rb, folder / "replay_buffer.pkl")
     os.replace(tmp, folder / "model.zip")
-    (folder / "step.json").write_text(json.dumps({"num_timesteps": int(model.num_timesteps),
-                                                  **(times or {})}))
+    tmp_step = folder / "step.tmp.json"
+    tmp_step.write_text(json.dumps({"num_timesteps": int(model.num_timesteps), **(times or {})}))
+    os.replace(tmp_step, folder / "step.json")
 
 
 def _run_info(cfg, variant: str) -> dict:
@@ -201,7 +202,12 @@ def _train(algo_name: str, make_env, cfg, out_dir: Path, variant: str, progress:
         return export_policy(out_dir / "model.zip", final)
     torch.set_num_threads(cfg.threads)
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "run.json").write_text(json.dumps(_run_info(cfg, variant), indent=1))
+    info = _run_info(cfg, variant)
+    if (out_dir / "run.json").exists() and (out_dir / "checkpoint" / "model.zip").exists():
+        # resuming: keep what the earlier invocations recorded, note this one's code version
+        info = {**json.loads((out_dir / "run.json").read_text()),
+                "code_version_resumed": info["code_version"]}
+    (out_dir / "run.json").write_text(json.dumps(info, indent=1))
     ckpt = out_dir / "checkpoint"
     resuming = (ckpt / "model.zip").exists()
     # a resumed run appends to the episode log, and keeps the CSV log of the earlier invocation
@@ -236,15 +242,15 @@ def _train(algo_name: str, make_env, cfg, out_dir: Path, variant: str, progress:
     model.set_logger(configure(str(out_dir / "logs"), ["csv", "tensorboard"]))
     remaining = cfg.total_steps - model.num_timesteps
     t, cpu = time.perf_counter(), time.process_time()
-    before = json.loads((ckpt / "step.json").read_text()) if resuming and (ckpt / "step.json").exists() else {}
+    try:
+        before = json.loads((ckpt / "step.json").read_text()) if resuming else {}
+    except (OSError, ValueError):  # no step.json, or one from before it carried the times
+        before = {}
     clock = _Clock(before)
     if remaining > 0:
         model.learn(total_timesteps=remaining, reset_num_timesteps=False,
                     callback=[_Progress(cfg.total_steps, f"{variant}", progress),
                               _Checkpoint(ckpt, cfg.checkpoint_every, replay, clock)])
-    tmp = out_dir / "model.tmp.zip"
-    model.save(tmp, exclude=["replay_buffer"])
-    os.replace(tmp, out_dir / "model.zip")
     info = json.loads((out_dir / "run.json").read_text())
     info["train_time_s_last_session"] = round(time.perf_counter() - t, 1)
     info["cpu_time_s_last_session"] = round(time.process_time() - cpu, 1)  # all threads
@@ -253,6 +259,10 @@ def _train(algo_name: str, make_env, cfg, out_dir: Path, variant: str, progress:
     info["invocations"] = int(before.get("invocations", 0)) + 1
     info["num_timesteps"] = int(model.num_timesteps)
     (out_dir / "run.json").write_text(json.dumps(info, indent=1))
+    # the full model after run.json: a model.zip present means the run is recorded complete
+    tmp = out_dir / "model.tmp.zip"
+    model.save(tmp, exclude=["replay_buffer"])
+    os.replace(tmp, out_dir / "model.zip")
     return export_policy(model, final)
 
 
@@ -308,14 +318,17 @@ def load_policy(path: str | Path, kind: str):
     notebook = {"sac": "notebooks/02_train_mapexrl.ipynb",
                 "ppo": "notebooks/03_train_motion_primitive.ipynb"}[kind]
     if not path.exists():
+        variant = {"sac": "mapexrl|no_pred", "ppo": "motion_primitive"}[kind]
         raise FileNotFoundError(f"{path}: no trained policy; train it with {notebook} "
-                                f"(python -m mapexrl train)")
+                                f"(python -m mapexrl train {variant})")
     cls = MultiInputPolicy if kind == "sac" else MultiInputActorCriticPolicy
     try:
         policy = cls.load(str(path), device="cpu")
     except Exception as err:  # a truncated download, a full model.zip, another algorithm
         raise ValueError(f"{path}: not a trained {kind.upper()} policy ({type(err).__name__}: "
-                         f"{err}); retrain it with {notebook}") from None
+                         f"{err}). A full SB3 model.zip becomes one with "
+                         f"mapexrl.policies.export_policy(zip, path); otherwise retrain it with "
+                         f"{notebook}") from None
     policy.set_training_mode(False)
     return policy
 

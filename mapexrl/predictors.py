@@ -112,8 +112,11 @@ def held_out_ensemble(m) -> Predictor:
     from .maps import building_of
     from .prediction.held_out import HELD_OUT_ROOT
     building = building_of(m.map_id)
-    folder = HELD_OUT_ROOT / str(building)
-    if building is None or not (folder / "manifest.json").exists():
+    if building is None:
+        raise ValueError(f"map {m.map_id} is not a KTH map of a known building: it has no "
+                         f"building-held-out ensemble (use the predictor 'ensemble')")
+    folder = HELD_OUT_ROOT / building
+    if not (folder / "manifest.json").exists():
         raise FileNotFoundError(
             f"{folder}: no building-held-out ensemble for map {m.map_id}; train it with "
             f"python -m mapexrl.prediction.held_out --building {building} --train")

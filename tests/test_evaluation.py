@@ -134,3 +134,18 @@ def test_episodes_rerun_when_their_weights_change(tmp_path, monkeypatch):
     # rows written before the tags existed count as current
     (folder / f"{ep.key}.json").write_text(json.dumps({"method": "mapexrl"}))
     assert evaluation.stale(tmp_path / "out", [ep], spec) == []
+
+
+def test_held_out_tags_follow_the_map_building(tmp_path, monkeypatch):
+    """An episode with the held-out predictor depends on its own building's ensemble only."""
+    from mapexrl.prediction import held_out
+    monkeypatch.setattr(held_out, "HELD_OUT_ROOT", tmp_path)
+    for b in ("50052748", "50015847"):
+        (tmp_path / b).mkdir()
+        (tmp_path / b / "manifest.json").write_text(b)
+    spec = evaluation.RunSpec(out_dir=str(tmp_path / "out"), predictor="ensemble_held_out")
+    a, b = (evaluation.weights_tags("mapex", spec, m)["predictor_sha"] for m in ("50052750", "50015848"))
+    assert a and b and a != b
+    (tmp_path / "50015847" / "manifest.json").write_text("retrained")
+    assert evaluation.weights_tags("mapex", spec, "50052750")["predictor_sha"] == a
+    assert evaluation.weights_tags("mapex", spec, "50015848")["predictor_sha"] != b

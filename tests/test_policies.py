@@ -107,11 +107,14 @@ def test_resume_after_kill_9(tmp_path):
     step = at_kill["num_timesteps"]
     assert 0 < step < 100 and (out / "checkpoint" / "replay_buffer.pkl").exists()
     episodes_before = (out / "monitor.monitor.csv").read_text()
+    noted = {**json.loads((out / "run.json").read_text()), "paused_s": 1.5}
+    (out / "run.json").write_text(json.dumps(noted))  # a note added between invocations
     subprocess.run(cmd, cwd=REPO, check=True)
     run = json.loads((out / "run.json").read_text())
     assert run["num_timesteps"] == 100 and (out / "policy.pt").exists()
     # training time summed over both invocations
     assert run["invocations"] == 2 and run["train_time_s"] > at_kill["wall_s"] > 0
+    assert run["paused_s"] == 1.5 and "code_version_resumed" in run
     assert run["train_time_s"] > run["train_time_s_last_session"]
     # the resumed run appends to the episode log of the killed one (nothing lost)
     assert (out / "monitor.monitor.csv").read_text().startswith(episodes_before)
@@ -184,3 +187,6 @@ def test_cli_evaluate_names_a_missing_policy(tmp_path, capsys):
                  "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
     assert "no trained policy" in err and str(tmp_path / "mapexrl" / "policy.pt") in err
+    # other policies never write into the default folder of the committed episodes
+    assert main(["evaluate", "--methods", "mapexrl", "--policy-dir", str(tmp_path)]) == 2
+    assert "--policy-dir needs --out" in capsys.readouterr().err

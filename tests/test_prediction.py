@@ -188,3 +188,31 @@ def test_quality_auroc_forgives_what_the_metric_forgives(small_map):
     assert row.auroc_tol == 1.0 and 0.5 <= row.auroc < 0.9
     t = quality_table(q)
     assert t.loc[0.2, "shifted AUROC (50 cm)"] == 1.0 and t.loc[0.2, "shifted - observed"] > 0
+
+
+def test_held_out_summary_side_by_side(tmp_path):
+    """The leakage report: both ensembles per coverage level, MapEx on the test maps only."""
+    import pandas as pd
+    from mapexrl.maps import split_ids
+    from mapexrl.prediction import held_out
+    (tmp_path / "predictor").mkdir()
+    with pytest.raises(FileNotFoundError, match="--building 50052748 --train"):
+        held_out.summary(tmp_path)
+    for k, b in enumerate(held_out.test_buildings()):
+        rows = [{"map": b, "start_index": 0, "planner": "nearest", "level": 0.4, "coverage": 0.4,
+                 "method": m, "iou": v, "auroc": np.nan if m in ("observed", "thicken") else 0.6}
+                for m, v in (("observed", 0.4), ("thicken", 0.5), ("ensemble", 0.6),
+                             ("ensemble_held_out", 0.5 + 0.02 * k))]
+        pd.DataFrame(rows).to_csv(tmp_path / "predictor" / f"held_out_{b}.csv", index=False)
+    test = split_ids("test")
+    for pred, reward in (("ensemble", 100.0), ("ensemble_held_out", 90.0)):
+        (tmp_path / "evaluation" / pred).mkdir(parents=True)
+        ep = pd.DataFrame({"method": "mapex", "map": test + ["50015847"], "reward": reward,
+                           "final_iou": 0.5})
+        ep.loc[len(test), "reward"] = 10_000.0  # a training-map row: must be left out
+        ep.to_csv(tmp_path / "evaluation" / pred / "episodes.csv", index=False)
+    text = held_out.summary(tmp_path)
+    assert "5/5 test episodes" in text and "10000" not in text
+    q = pd.read_csv(tmp_path / "predictor" / "held_out.csv")
+    assert q[q.method == "ensemble_held_out"].iou.mean() == pytest.approx(0.53)
+    assert "| 0.400 | 0.400 | 0.500 | 0.600 | 0.530 |" in text

@@ -9,9 +9,9 @@ import json
 import numpy as np
 import pandas as pd
 from mapexrl.envs import FrontierExplorationEnv
-from mapexrl.policies import load_policy, training_log
+from mapexrl.policies import WEIGHTS_ROOT, load_policy, training_log
 
-pol = load_policy("weights/policies/mapexrl/policy.pt", "sac")
+pol = load_policy(WEIGHTS_ROOT / "mapexrl" / "policy.pt", "sac")
 env = FrontierExplorationEnv(maps="train", predictor="ensemble")
 obs, _ = env.reset(seed=123)
 F, rews, img = [], [], []
@@ -28,9 +28,10 @@ out = {"decisions": len(F), "reward_per_decision": {"mean": float(np.mean(rews))
        "frontier_vector": {"min": F.min(0).round(3).tolist(), "max": F.max(0).round(3).tolist(),
                            "std": F.std(0).round(3).tolist()},
        "map_image_mean_uint8": float(np.mean(img))}
-log = training_log("weights/policies/mapexrl")
+log = training_log(WEIGHTS_ROOT / "mapexrl")
 for tag in ("rollout/ep_rew_mean", "train/ent_coef", "train/critic_loss", "train/actor_loss"):
     g = log[log.tag == tag].set_index("step").value
     out[tag] = {str(int(s)): round(float(g[g.index <= s].iloc[-1]), 3) for s in (1500, 2500, 5000, 7500, 10000) if (g.index <= s).any()}
 print(json.dumps(out, indent=1))
-json.dump(out, open("results/diagnostics/observation_and_training_stats.json", "w"), indent=1)
+from mapexrl.config import REPO_ROOT
+(REPO_ROOT / "results" / "diagnostics" / "observation_and_training_stats.json").write_text(json.dumps(out, indent=1))

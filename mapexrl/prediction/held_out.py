@@ -62,12 +62,14 @@ def summary(results=REPO_ROOT / "results") -> str:
         f = Path(results) / "evaluation" / predictor / "episodes.csv"
         if f.exists():
             df = pd.read_csv(f)
-            rows.append(df[df["method"] == "mapex"].assign(method=f"mapex ({predictor})"))
-    if len(rows) == 2:
+            df = df[(df["method"] == "mapex") & df["map"].isin(split_ids("test"))]
+            rows.append(df.assign(method=f"mapex ({predictor})"))
+    if len(rows) == 2 and all(len(r) for r in rows):
+        n = "/".join(str(len(r)) for r in rows)
         s = summarise(pd.concat(rows))
         s = s[s["metric"] == "reward"].pivot_table(index="method", columns="map", values="mean",
                                                     sort=False)
-        md += ["## MapEx in Table II with each predictor (reward, 75 test episodes)\n",
+        md += [f"## MapEx in Table II with each predictor (mean reward, {n} test episodes)\n",
                df_to_markdown(s, digits=1), ""]
     else:
         md += ["MapEx with the held-out ensembles: not evaluated yet (`python -m mapexrl evaluate "
