@@ -117,8 +117,14 @@ def _cmd_train(args) -> int:
 
     from . import policies
     algo = "ppo" if args.variant == "motion_primitive" else "sac"
-    cfg = replace(policies.PROFILES[algo][args.profile], seed=args.seed,
-                  **({"threads": args.threads} if args.threads else {}))
+    extra = {k: v for k, v in (("threads", args.threads), ("reward_scale", args.reward_scale),
+                                 ("generated_maps", args.generated_maps)) if v is not None}
+    if algo == "ppo" and {"reward_scale", "generated_maps"} & set(extra):
+        raise ValueError("--reward-scale and --generated-maps are SAC options")
+    if algo == "sac" and not args.out and {"reward_scale", "generated_maps"} & set(extra):
+        raise ValueError("an experiment (--reward-scale, --generated-maps) needs --out: the "
+                         "default folder holds the paper-profile policy")
+    cfg = replace(policies.PROFILES[algo][args.profile], seed=args.seed, **extra)
     out = Path(args.out) if args.out else None
     t = _time.perf_counter()
     if algo == "sac":
@@ -176,6 +182,9 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: the profile's)")
     p.add_argument("--out", help="run folder (default weights/policies/<variant>)")
     p.add_argument("--data", help="folder of maps in MapEx format")
+    p.add_argument("--reward-scale", type=float, help="SAC: learn from reward x this (paper: 1)")
+    p.add_argument("--generated-maps", type=int,
+                   help="SAC: add this many generated floor plans to the training maps (paper: 0)")
     p.set_defaults(fn=_cmd_train)
     args = ap.parse_args(argv)
     try:

@@ -87,6 +87,12 @@ class SACConfig:
     predictor: str = "ensemble"
     """Predictor of the environment (name in :data:`mapexrl.predictors.PREDICTORS`)."""
     maps: str = "train"
+    # --- not in the paper: knobs for the experiments of results/diagnostics/README.md ---
+    reward_scale: float = 1.0
+    """SAC learns from reward x reward_scale (the paper: 1); the episode log keeps the paper's."""
+    generated_maps: int = 0
+    """Generated floor plans added to the training maps: the predictor's training plans
+    (:data:`mapexrl.prediction.sets.PREDICTOR_GENERATED_SEEDS`), never a test map."""
 
 
 @dataclass(frozen=True)
@@ -214,6 +220,9 @@ def _train(algo_name: str, make_env, cfg, out_dir: Path, variant: str, progress:
     # (SB3 truncates progress.csv); TensorBoard writes one event file per invocation anyway
     env = Monitor(make_env(), str(out_dir / "monitor"), allow_early_resets=True,
                   override_existing=not resuming)
+    scale = float(getattr(cfg, "reward_scale", 1.0))
+    if scale != 1.0:  # outside the Monitor, which logs the paper's reward
+        env = gym.wrappers.TransformReward(env, lambda r: r * scale)
     old_csv = out_dir / "logs" / "progress.csv"
     if resuming and old_csv.exists() and old_csv.stat().st_size:
         os.replace(old_csv, out_dir / "logs" / f"progress.{time.strftime('%Y%m%dT%H%M%S')}.csv")
@@ -343,8 +352,23 @@ def train_sac(out_dir: str | Path | None = None, variant: str = "mapexrl", cfg: 
         raise ValueError(f"variant must be 'mapexrl' or 'no_pred', got {variant!r}")
     out_dir = Path(out_dir or WEIGHTS_ROOT / variant)
     return _train("sac", lambda: FrontierExplorationEnv(
-        maps=cfg.maps, predictor=lambda m: make_predictor(cfg.predictor, m),
+        maps=training_maps(cfg, data_dir), predictor=lambda m: make_predictor(cfg.predictor, m),
         use_prediction=variant == "mapexrl", data_dir=data_dir), cfg, out_dir, variant, progress)
+
+
+def training_maps(cfg: SACConfig, data_dir=None):
+    """The maps SAC trains on: ``cfg.maps`` (a split name), plus ``cfg.generated_maps``
+    generated plans."""
+    if not cfg.generated_maps:
+        return cfg.maps
+    from .envs.common import resolve_maps
+    from .prediction.ensemble import _generated_map
+    from .prediction.sets import PREDICTOR_GENERATED_SEEDS
+    seeds = list(PREDICTOR_GENERATED_SEEDS)
+    if cfg.generated_maps > len(seeds):
+        raise ValueError(f"generated_maps={cfg.generated_maps}: at most {len(seeds)} (the "
+                         f"predictor's training plans)")
+    return resolve_maps(cfg.maps, data_dir) + [_generated_map(s) for s in seeds[:cfg.generated_maps]]
 
 
 def train_ppo(out_dir: str | Path | None = None, cfg: PPOConfig = PPOConfig(), progress: bool = True,

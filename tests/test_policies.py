@@ -190,3 +190,38 @@ def test_cli_evaluate_names_a_missing_policy(tmp_path, capsys):
     # other policies never write into the default folder of the committed episodes
     assert main(["evaluate", "--methods", "mapexrl", "--policy-dir", str(tmp_path)]) == 2
     assert "--policy-dir needs --out" in capsys.readouterr().err
+
+
+def test_reward_scale_reaches_sac_not_the_episode_log(small_map, tmp_path):
+    """reward_scale multiplies what SAC stores; the Monitor keeps the paper's reward."""
+    from stable_baselines3.common.buffers import ReplayBuffer  # noqa: F401 (pickled type)
+    import pickle
+    import pandas as pd
+    cfg = replace(policies.PROFILES["sac"]["quick"], total_steps=60, learning_starts=20,
+                  checkpoint_every=60, seed=0, threads=1, reward_scale=0.5)
+    env = lambda: FrontierExplorationEnv(maps=[small_map])
+    policies._train("sac", env, cfg, tmp_path, "mapexrl", progress=False)
+    mon = pd.read_csv(tmp_path / "monitor.monitor.csv", skiprows=1)
+    buf = pickle.loads((tmp_path / "checkpoint" / "replay_buffer.pkl").read_bytes())
+    n = int(mon.l.sum())
+    assert len(mon) and mon.r.sum() > 0
+    assert buf.rewards[:n].sum() == pytest.approx(0.5 * mon.r.sum(), rel=1e-4)
+
+
+def test_generated_maps_join_the_training_maps():
+    from mapexrl.envs.common import resolve_maps
+    base = resolve_maps("train")
+    cfg = replace(policies.PROFILES["sac"]["paper"], generated_maps=2)
+    maps = policies.training_maps(cfg)
+    assert len(maps) == len(base) + 2 and [m.map_id for m in maps[:len(base)]] == [m.map_id for m in base]
+    assert policies.training_maps(policies.PROFILES["sac"]["paper"]) == "train"
+    with pytest.raises(ValueError, match="at most 24"):
+        policies.training_maps(replace(cfg, generated_maps=99))
+
+
+def test_cli_train_experiment_options_are_checked(capsys):
+    from mapexrl.cli import main
+    assert main(["train", "mapexrl", "--reward-scale", "0.001"]) == 2
+    assert "needs --out" in capsys.readouterr().err
+    assert main(["train", "motion_primitive", "--generated-maps", "4", "--out", "x"]) == 2
+    assert "SAC options" in capsys.readouterr().err
