@@ -279,6 +279,9 @@ def evaluate(episodes: Iterable[Episode], spec: RunSpec, cfg: Config = Config(),
         for key in old:
             for suffix in (".json", ".npz"):
                 (out / "episodes" / f"{key}{suffix}").unlink(missing_ok=True)
+    # half-written files of a run that was killed (a worker's pool torn down mid-write)
+    for tmp in (out / "episodes").glob(".*.tmp") if (out / "episodes").is_dir() else ():
+        tmp.unlink(missing_ok=True)
     done = finished(out)
     todo = [e for e in episodes if e.key not in done]
     run = asdict(spec)

@@ -60,10 +60,12 @@ def test_resume_after_killed_worker(tmp_path, data_dir):
     done_before = evaluation.finished(tmp_path)
     assert done_before  # the alpha episodes that finished were kept ...
     assert all("__alpha__" in k for k in done_before), done_before  # ... no beta row exists
-    assert not list((tmp_path / "episodes").glob(".*.tmp"))
+    # a worker torn down mid-write may leave a half-written temporary file, never a row
+    (tmp_path / "episodes" / ".x__alpha__09.npzabc.tmp").write_bytes(b"half")
     mtimes = {k: (tmp_path / "episodes" / f"{k}.json").stat().st_mtime_ns for k in done_before}
     df = run(data_dir, tmp_path, [method], n_starts=3)
     assert len(df) == 6
+    assert not list((tmp_path / "episodes").glob(".*.tmp"))  # cleaned up by the rerun
     for k, t in mtimes.items():  # finished episodes were not rerun
         assert (tmp_path / "episodes" / f"{k}.json").stat().st_mtime_ns == t
 
