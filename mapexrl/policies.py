@@ -208,14 +208,14 @@ def _train(algo_name: str, make_env, cfg, out_dir: Path, variant: str, progress:
         return export_policy(out_dir / "model.zip", final)
     torch.set_num_threads(cfg.threads)
     out_dir.mkdir(parents=True, exist_ok=True)
+    ckpt = out_dir / "checkpoint"
+    resuming = (ckpt / "model.zip").exists()
     info = _run_info(cfg, variant)
-    if (out_dir / "run.json").exists() and (out_dir / "checkpoint" / "model.zip").exists():
+    if resuming and (out_dir / "run.json").exists():
         # resuming: keep what the earlier invocations recorded, note this one's code version
         info = {**json.loads((out_dir / "run.json").read_text()),
                 "code_version_resumed": info["code_version"]}
     (out_dir / "run.json").write_text(json.dumps(info, indent=1))
-    ckpt = out_dir / "checkpoint"
-    resuming = (ckpt / "model.zip").exists()
     # a resumed run appends to the episode log, and keeps the CSV log of the earlier invocation
     # (SB3 truncates progress.csv); TensorBoard writes one event file per invocation anyway
     env = Monitor(make_env(), str(out_dir / "monitor"), allow_early_resets=True,
