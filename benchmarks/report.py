@@ -28,16 +28,53 @@ def ranking_block() -> str | None:
     return df_to_markdown(pd.read_csv(path), digits=0, index=False)
 
 
+def training_time_s(stage) -> float | None:
+    """Wall time of the training recorded beside a training stage's weights, pauses excluded.
+
+    Predictor: ``manifest.json`` (data generation + the three members); SAC / PPO: ``run.json``
+    (``train_time_s`` summed over invocations, less ``paused_s``; older runs only have
+    ``train_time_s_last_session``). None when the stage trains nothing or nothing is recorded.
+    """
+    if not stage.trains:
+        return None
+    first = REPO_ROOT / stage.outputs[0].replace("{weights}", "weights").replace("{suffix}", "")
+    record = first if first.name == "manifest.json" else first.parent / "run.json"
+    if not record.exists():
+        return None
+    d = json.loads(record.read_text())
+    if "data_time_s" in d:
+        return d["data_time_s"] + d.get("train_time_s", 0.0)
+    t = d.get("train_time_s", d.get("train_time_s_last_session"))
+    return None if t is None else t - d.get("paused_s", 0.0)
+
+
+def _duration(s: float) -> str:
+    return f"{s:.0f} s" if s < 600 else (f"{s / 60:.0f} min" if s < 7200 else f"{s / 3600:.2f} h")
+
+
 def timings_block() -> str | None:
-    """Wall time and disk of each pipeline stage (results/notebooks/timings.json)."""
+    """Wall time and disk of each pipeline stage (results/notebooks/timings.json), in stage order,
+    with the from-scratch training time recorded beside each training stage's weights."""
+    from mapexrl.pipeline import STAGES
     path = REPO_ROOT / "results" / "notebooks" / "timings.json"
     if not path.exists():
         return None
-    rows = ["| stage | wall time | disk written | how it last ran | finished |", "|---|---|---|---|---|"]
-    for name, t in json.loads(path.read_text()).items():
+    runs = json.loads(path.read_text())
+    rows = ["| stage | wall time (last run) | disk written | how it last ran | finished | training from scratch |",
+            "|---|---|---|---|---|---|"]
+    for stage in STAGES:
+        t = runs.get(stage.name)
+        train = training_time_s(stage)
+        if t is None and train is None:
+            continue
+        train_txt = _duration(train) if train is not None else "—"
+        if t is None:
+            rows.append(f"| {stage.name} | — | — | not run yet by the pipeline | — | {train_txt} |")
+            continue
         how = "from scratch" if t.get("from_scratch") else ("re-evaluated" if t.get("reevaluate")
                                                             else "committed weights / episodes reused")
-        rows.append(f"| {name} | {t['seconds']:.0f} s | {t['disk_mb']:.1f} MB | {how} | {t['finished']} |")
+        rows.append(f"| {stage.name} | {_duration(t['seconds'])} | {t['disk_mb']:.1f} MB | {how} | "
+                    f"{t['finished']} | {train_txt} |")
     return "\n".join(rows)
 
 
