@@ -1,6 +1,7 @@
 """Figures recorded by the runs themselves (no computation here): the wall time of the policy
-training runs (``run.json`` beside the weights) and the headline numbers of Table II
-(``results/table2/``). ``python -m benchmarks --only recorded`` copies them into
+training runs (``run.json`` beside the weights), the wall time of the last fresh-clone
+``./reproduce.sh --reevaluate`` (``results/notebooks/fresh_clone_run.json``) and the headline
+numbers of Table II (``results/table2/``). ``python -m benchmarks --only recorded`` copies them into
 results/benchmarks.json."""
 from __future__ import annotations
 
@@ -31,6 +32,12 @@ def run(quick: bool = False) -> dict:
             steps = info["num_timesteps"]
             out[f"train_{variant}_steps_per_s"] = fig(steps / max(wall - paused, 1e-9),
                                                       "environment steps/s (unpaused)")
+    fresh = REPO_ROOT / "results" / "notebooks" / "fresh_clone_run.json"
+    if fresh.exists():  # written beside the executed notebooks by the fresh-clone run it describes
+        rec = json.loads(fresh.read_text())
+        out["reproduce_fresh_clone_min"] = fig(rec["wall_s"] / 60, f"min wall, fresh clone, "
+                                               f"./reproduce.sh --reevaluate at {rec['commit']}",
+                                               "<= 45 min")
     summary = REPO_ROOT / "results" / "table2" / "table2.csv"
     if summary.exists():
         s = pd.read_csv(summary)

@@ -52,6 +52,12 @@ def _duration(s: float) -> str:
     return f"{s:.0f} s" if s < 600 else (f"{s / 60:.0f} min" if s < 7200 else f"{s / 3600:.2f} h")
 
 
+def _local_only(path) -> bool:
+    """Files that stay local (.gitignore): training checkpoints, SB3's full model, quick-profile runs."""
+    return ("checkpoint" in path.parts or path.name in ("checkpoint.pt", "model.zip")
+            or "_quick" in path.name or path.suffix == ".tmp")
+
+
 def timings_block() -> str | None:
     """Wall time and disk of each pipeline stage (results/notebooks/timings.json), in stage order,
     with the from-scratch training time recorded beside each training stage's weights."""
@@ -75,6 +81,14 @@ def timings_block() -> str | None:
                                                             else "committed weights / episodes reused")
         rows.append(f"| {stage.name} | {_duration(t['seconds'])} | {t['disk_mb']:.1f} MB | {how} | "
                     f"{t['finished']} | {train_txt} |")
+    sizes = []
+    for root in ("weights", "results", "figures"):
+        files = [f for f in (REPO_ROOT / root).rglob("*") if f.is_file() and not _local_only(f)] \
+            if (REPO_ROOT / root).is_dir() else []
+        sizes.append(f"`{root}/` {sum(f.stat().st_size for f in files) / 2 ** 20:.1f} MB")
+    rows += ["", "Disk written is the growth of `weights/`, `results/`, `figures/` and `work/` during the "
+             "stage; a re-evaluated stage deletes its episodes and writes them again, so it shows about "
+             "0. What the committed outputs take on disk now: " + ", ".join(sizes) + "."]
     return "\n".join(rows)
 
 

@@ -18,7 +18,8 @@ def test_timings_block_orders_stages_and_adds_recorded_training(tmp_path, monkey
     _write(tmp_path / "weights/predictor/manifest.json", {"data_time_s": 250.0, "train_time_s": 2750.0})
     _write(tmp_path / "weights/policies/mapexrl/run.json", {"train_time_s": 10000.0, "paused_s": 1000.0})
     _write(tmp_path / "weights/policies/motion_primitive/run.json", {"train_time_s_last_session": 129.8})
-    rows = report.timings_block().splitlines()[2:]
+    lines = report.timings_block().splitlines()
+    rows = [r for r in lines[2:] if r.startswith("| ")]
     names = [r.split("|")[1].strip() for r in rows]
     assert names == ["00_maps", "01_train_predictor", "02_train_mapexrl",
                      "03_train_motion_primitive", "04_evaluate"]
@@ -26,6 +27,7 @@ def test_timings_block_orders_stages_and_adds_recorded_training(tmp_path, monkey
     assert rows[2].endswith("| 2.50 h |")
     assert rows[3].endswith("| 130 s |")
     assert "| 12 min |" in rows[4] and "re-evaluated" in rows[4] and rows[4].endswith("| — |")
+    assert "`weights/` 0.0 MB" in lines[-1]
 
 
 def test_timings_block_absent_without_timings(tmp_path, monkeypatch):
