@@ -1,0 +1,44 @@
+"""Hand-written frontier rules that separate what the No-Pred policy gains from its slot set.
+
+MapExRL's N = 10 slots are the top-10 frontiers by *prediction* score (variance seen on the
+predicted map / A* path length); No-Pred's are the top-10 by *utility* score (unknown cells seen on
+the observed map / A* path length; docs/deviations.md). These rules use each set without learning:
+
+* ``UtilityGreedy``: the frontier with the highest utility score (slot 0 of No-Pred's set);
+* ``RandomUtilityTopN``: a uniform one of No-Pred's ten slots (seeded per episode), the
+  counterpart of the Random row, which draws from MapExRL's slots;
+* ``PredictionGreedy``: the frontier with the highest prediction score (slot 0 of MapExRL's set).
+
+    python -m mapexrl evaluate --maps test --predictor ensemble --out results/diagnostics/slot_rules \\
+        --methods tools.diagnostic_planners:UtilityGreedy,tools.diagnostic_planners:RandomUtilityTopN,tools.diagnostic_planners:PredictionGreedy
+"""
+import numpy as np
+
+from mapexrl.observation import decision_slots
+from mapexrl.planners import Planner, RandomFrontier
+
+
+class UtilityGreedy(Planner):
+    name = "utility_greedy"
+
+    def choose(self, decision) -> int:
+        u = np.where(decision.candidate, decision.utility, -np.inf)
+        return int(np.argmax(u))
+
+
+class PredictionGreedy(Planner):
+    name = "prediction_greedy"
+    uses_prediction = True
+
+    def choose(self, decision) -> int:
+        p = np.where(decision.candidate, decision.prediction, -np.inf)
+        return int(np.argmax(p))
+
+
+class RandomUtilityTopN(RandomFrontier):
+    name = "random_utility_top_n"
+
+    def choose(self, decision) -> int:
+        slots = decision_slots(decision, use_prediction=False)
+        idx = slots.index[slots.valid]
+        return int(idx[self.rng.integers(len(idx))])
