@@ -35,9 +35,10 @@ def training_time_s(stage) -> float | None:
     (``train_time_s`` summed over invocations, less ``paused_s``; older runs only have
     ``train_time_s_last_session``). None when the stage trains nothing or nothing is recorded.
     """
+    from mapexrl.pipeline import stage_outputs
     if not stage.trains:
         return None
-    first = REPO_ROOT / stage.outputs[0].replace("{weights}", "weights").replace("{suffix}", "")
+    first = REPO_ROOT / stage_outputs(stage, "paper")[0]
     record = first if first.name == "manifest.json" else first.parent / "run.json"
     if not record.exists():
         return None
@@ -55,7 +56,7 @@ def _duration(s: float) -> str:
 def _local_only(path) -> bool:
     """Files that stay local (.gitignore): training checkpoints, SB3's full model, quick-profile runs."""
     return ("checkpoint" in path.parts or path.name in ("checkpoint.pt", "model.zip")
-            or "_quick" in path.name or path.suffix == ".tmp")
+            or any("_quick" in part for part in path.parts) or path.suffix == ".tmp")
 
 
 def timings_block() -> str | None:

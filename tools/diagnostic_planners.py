@@ -18,6 +18,12 @@ from mapexrl.observation import decision_slots
 from mapexrl.planners import Planner, RandomFrontier
 
 
+#: ``--methods`` spelling of each rule -> the short name the diagnostics tables and figure use
+SHORT_NAMES = {f"tools.diagnostic_planners:{cls}": short for cls, short in (
+    ("PredictionGreedy", "prediction_greedy"), ("RandomUtilityTopN", "random_utility"),
+    ("UtilityGreedy", "utility_greedy"))}
+
+
 class UtilityGreedy(Planner):
     name = "utility_greedy"
 

@@ -2,17 +2,16 @@
 
     python tools/diagnostics_pairs.py   # -> results/diagnostics/paired.md
 """
-import numpy as np
+import sys
+
 import pandas as pd
-from scipy import stats
 
 from mapexrl.config import REPO_ROOT
-from mapexrl.tables import df_to_markdown
+from mapexrl.tables import df_to_markdown, mean_ci
+sys.path.insert(0, str(REPO_ROOT))  # run as a script: make tools/ importable as a package
+from tools.diagnostic_planners import SHORT_NAMES  # noqa: E402
 
 R = REPO_ROOT / "results"
-RULES = {"tools.diagnostic_planners:PredictionGreedy": "prediction_greedy",
-         "tools.diagnostic_planners:RandomUtilityTopN": "random_utility",
-         "tools.diagnostic_planners:UtilityGreedy": "utility_greedy"}
 SOURCES = {"test maps (75 episodes)": ["evaluation/ensemble", "diagnostics/slot_rules"],
            "training maps (27 episodes)": ["diagnostics/train_maps", "diagnostics/train_maps_no_pred",
                                            "diagnostics/slot_rules_train"]}
@@ -22,13 +21,12 @@ PAIRS = [(m, "mapex") for m in ("prediction_greedy", "mapexrl", "random", "utili
          ("no_pred", "utility_greedy")]
 rows = []
 for where, folders in SOURCES.items():
-    df = pd.concat([pd.read_csv(R / f / "episodes.csv") for f in folders]).replace({"method": RULES})
+    df = pd.concat([pd.read_csv(R / f / "episodes.csv") for f in folders]).replace({"method": SHORT_NAMES})
     w = df.pivot_table(index=["map", "start_index"], columns="method", values="reward")
     for a, b in PAIRS:
-        d = (w[a] - w[b]).dropna()
-        ci = stats.t.ppf(0.975, len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d))
-        rows.append({"maps": where, "difference": f"{a} − {b}", "mean": d.mean(), "ci95": ci,
-                     "percent of b": 100 * d.mean() / w[b].mean(), "n": len(d),
+        mean, ci, n = mean_ci((w[a] - w[b]).dropna())
+        rows.append({"maps": where, "difference": f"{a} − {b}", "mean": mean, "ci95": ci,
+                     "percent of b": 100 * mean / w[b].mean(), "n": n,
                      "mean a": w[a].mean(), "mean b": w[b].mean()})
 table = pd.DataFrame(rows)
 text = ("# Paired reward differences (same map and start), mean and 95 % t interval\n\n"
