@@ -1,0 +1,89 @@
+"""Could another score, built from the committed ensemble's outputs, meet the AUROC bar? A
+diagnostic for docs/deviations.md. On the test snapshots of mapexrl.prediction.quality, among the
+unknown cells of the building, the AUROC for "the binarised mean is wrong" of:
+
+* ``var``: the variance across members (what the bar measures);
+* smoothings of it on the 0.2 m grid (a 3 x 3 maximum, a Gaussian of 1 cell), the variance of
+  the members' logits, the mean probability itself and p(1 - p);
+* ``best f(mean, var)``: an optimistic ceiling for any score computed from the mean and the
+  variance alone, the error rate of the cell's (mean, variance) bin (40 x 40 quantile bins) fitted
+  on the same snapshots it is scored on.
+
+Also the bar's AUROC with "wrong" judged at the predictor's resolution (against the ground truth
+reduced to 0.2 m blocks, ``quality.coarse_oracle``): a 1-cell wall fills only half of the 2 x 2
+block that the predictor calls a wall, and the other half counts wrong whatever the variance says.
+
+    python tools/auroc_scores.py      # -> results/predictor/auroc_scores.md  (about 1 min)
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pandas as pd
+import scipy.ndimage as ndi
+
+from mapexrl import evaluation
+from mapexrl.config import REPO_ROOT
+from mapexrl.grid import UNKNOWN
+from mapexrl.prediction import quality
+from mapexrl.prediction.data import FACTOR
+from mapexrl.prediction.ensemble import EnsemblePredictor
+from mapexrl.sources import maps_for
+from mapexrl.tables import df_to_markdown
+
+
+def fine(a: np.ndarray, shape) -> np.ndarray:
+    """A 0.2 m array repeated to the simulator's 0.1 m cells."""
+    return np.repeat(np.repeat(a, FACTOR, 0), FACTOR, 1)[:shape[0], :shape[1]]
+
+
+def main() -> None:
+    t0 = time.perf_counter()
+    test = maps_for("test").maps
+    by_id = {m.map_id: m for m in test}
+    snaps = quality.test_snapshots(test, evaluation.load_eval_starts(test), n_starts=3)
+    ens = EnsemblePredictor(threads=2)
+    rows, cells = [], []
+    for s in snaps:
+        m = by_id[s["map"]]
+        obs = s["observed"]
+        P = ens.coarse_probabilities(obs).numpy().astype(np.float64)
+        mean, var = P.mean(0), P.var(0)
+        q = np.clip(P, 1e-4, 1 - 1e-4)
+        scores = {"var": var, "var, 3x3 max": ndi.maximum_filter(var, 3),
+                  "var, Gaussian 1 cell": ndi.gaussian_filter(var, 1),
+                  "logit var": np.log(q / (1 - q)).var(0), "mean p": mean, "p(1 - p)": mean * (1 - mean)}
+        unknown = (obs == UNKNOWN) & m.building_mask
+        walls = fine(mean, m.shape) >= 0.5
+        wrong = (walls != m.ground_truth)[unknown]
+        row = {"level": s["level"]}
+        row.update({k: quality.auroc(fine(v, m.shape)[unknown], wrong) for k, v in scores.items()})
+        row["var, wrong at 0.2 m"] = quality.auroc(fine(var, m.shape)[unknown],
+                                                   (walls != quality.coarse_oracle(m))[unknown])
+        rows.append(row)
+        cells.append((fine(mean, m.shape)[unknown], fine(var, m.shape)[unknown], wrong))
+    # the optimistic ceiling: in-sample error rate per (mean, var) quantile bin
+    mb, vb, wb = (np.concatenate(c) for c in zip(*cells))
+    edges = np.linspace(0, 1, 41)[1:-1]
+    key = np.digitize(mb, np.quantile(mb, edges)) * 100 + np.digitize(vb, np.quantile(vb, edges))
+    rate = pd.Series(wb.astype(float)).groupby(key).mean()
+    off = 0
+    for row, (mm, _, ww) in zip(rows, cells):
+        row["best f(mean, var)"] = quality.auroc(rate.loc[key[off:off + len(mm)]].to_numpy(), ww)
+        off += len(mm)
+    df = pd.DataFrame(rows)
+    table = df.groupby("level").mean().T
+    table.columns = [f"{c:.0%}" for c in table.columns]
+    table["all"] = df.drop(columns="level").mean()
+    text = (f"Command: `python tools/auroc_scores.py` (2-core CPU, {time.perf_counter() - t0:.0f} s). "
+            f"AUROC for the unknown building cells where the committed ensemble's binarised mean is "
+            f"wrong, by coverage level, means over {len(snaps)} test snapshots. Scores are defined "
+            "in the tool's docstring; `best f(mean, var)` is fitted in-sample (an optimistic "
+            "ceiling).\n\n" + df_to_markdown(table) + "\n")
+    (REPO_ROOT / "results" / "predictor" / "auroc_scores.md").write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
