@@ -191,7 +191,8 @@ def test_quality_auroc_forgives_what_the_metric_forgives(small_map):
 
 
 def test_held_out_summary_side_by_side(tmp_path):
-    """The leakage report: both ensembles per coverage level, MapEx on the test maps only."""
+    """The leakage report: both ensembles per coverage level, MapEx on the test maps only, and
+    the MapEx rewards paired by start."""
     import pandas as pd
     from mapexrl.maps import split_ids
     from mapexrl.prediction import held_out
@@ -207,12 +208,15 @@ def test_held_out_summary_side_by_side(tmp_path):
     test = split_ids("test")
     for pred, reward in (("ensemble", 100.0), ("ensemble_held_out", 90.0)):
         (tmp_path / "evaluation" / pred).mkdir(parents=True)
-        ep = pd.DataFrame({"method": "mapex", "map": test + ["50015847"], "reward": reward,
-                           "final_iou": 0.5})
+        ep = pd.DataFrame({"method": "mapex", "map": test + ["50015847"], "start_index": 0,
+                           "reward": reward, "final_iou": 0.5})
         ep.loc[len(test), "reward"] = 10_000.0  # a training-map row: must be left out
         ep.to_csv(tmp_path / "evaluation" / pred / "episodes.csv", index=False)
     text = held_out.summary(tmp_path)
     assert "5/5 test episodes" in text and "10000" not in text
+    # paired by (map, start): every held-out episode 10 below its main-ensemble twin
+    assert "| MapEx reward difference |" in text and "| -10.0 ± 0.0 (5) |" in text
     q = pd.read_csv(tmp_path / "predictor" / "held_out.csv")
     assert q[q.method == "ensemble_held_out"].iou.mean() == pytest.approx(0.53)
     assert "| 0.400 | 0.400 | 0.500 | 0.600 | 0.530 |" in text
+

@@ -37,7 +37,7 @@ def summary(results=REPO_ROOT / "results") -> str:
     markdown and writes ``held_out.{md,csv}`` beside the per-building files."""
     import pandas as pd
 
-    from ..tables import summarise
+    from ..tables import _map_label, mean_ci, summarise
     out = Path(results) / "predictor"
     missing = [b for b in test_buildings() if not (out / f"held_out_{b}.csv").exists()]
     if missing:
@@ -71,6 +71,16 @@ def summary(results=REPO_ROOT / "results") -> str:
                                                     sort=False)
         md += [f"## MapEx in Table II with each predictor (mean reward, {n} test episodes)\n",
                df_to_markdown(s, digits=1), ""]
+        key = ["map", "start_index"]
+        pair = rows[1].merge(rows[0], on=key, suffixes=("_held_out", "_main"))
+        pair["diff"] = pair["reward_held_out"] - pair["reward_main"]
+        cells = {}
+        groups = sorted((_map_label(m), g) for m, g in pair.groupby("map"))
+        for label, g in groups + [("Combined", pair)]:
+            mean, half, k = mean_ci(g["diff"])
+            cells[label] = f"{mean:+.1f} ± {half:.1f} ({k})"
+        md += ["Paired by start (held-out minus main ensemble; mean ± 95 % CI, episodes):\n",
+               df_to_markdown(pd.DataFrame([cells], index=["MapEx reward difference"])), ""]
     else:
         md += ["MapEx with the held-out ensembles: not evaluated yet (`python -m mapexrl evaluate "
                "--methods mapex --maps test --predictor ensemble_held_out`).", ""]
