@@ -20,7 +20,8 @@ from mapexrl.config import REPO_ROOT
 from . import core, evaluation, policies, predictor, recorded, simulator
 
 SUITES = {"core": core.run, "simulator": simulator.run, "evaluation": evaluation.run,
-          "predictor": predictor.run, "policies": policies.run, "recorded": recorded.run}
+          "predictor": predictor.run, "predictor_held_out": predictor.run_held_out,
+          "policies": policies.run, "recorded": recorded.run}
 
 
 def main(argv=None) -> int:

@@ -18,6 +18,49 @@ from mapexrl.sources import maps_for
 from .core import best_of, fig, largest_map
 
 
+def quality_figures(q, method: str, prefix: str, observed: bool = True) -> dict:
+    """The quality bars of ``method`` in a table of :func:`quality.evaluate_quality`."""
+    out = {}
+    piv = q.pivot_table(index="level", columns="method", values="iou", aggfunc="mean")
+    gain = piv[method] - piv["observed"]
+    gain_thick = piv[method] - piv["thicken"]
+    mid = [lv for lv in piv.index if 0.39 < lv < 0.61]
+    out[f"{prefix}_gain_vs_observed_40_60"] = fig(gain[mid].mean(), "IoU", ">= +0.15")
+    out[f"{prefix}_gain_vs_thicken_40_60"] = fig(gain_thick[mid].mean(), "IoU", ">= +0.05")
+    out[f"{prefix}_min_gain_vs_observed"] = fig(gain.min(), "IoU", ">= 0 at every level")
+    for lv in piv.index:
+        out[f"{prefix}_iou_at_{int(round(lv * 100))}"] = fig(piv.loc[lv, method], "IoU")
+        if observed:
+            out[f"{prefix}_observed_iou_at_{int(round(lv * 100))}"] = fig(piv.loc[lv, "observed"], "IoU")
+    rows = q[q.method == method]
+    out[f"{prefix}_variance_auroc"] = fig(np.nanmean(rows.auroc), "AUROC", ">= 0.75")
+    out[f"{prefix}_variance_auroc_50cm"] = fig(np.nanmean(rows.auroc_tol),
+                                               "AUROC, errors within the metric's 50 cm forgiven")
+    return out
+
+
+def run_held_out(quick: bool = False) -> dict:
+    """The same quality bars for the building-held-out ensembles: each test map scored with the
+    ensemble that never saw a floor of its building (mapexrl.prediction.held_out)."""
+    import pandas as pd
+
+    from mapexrl.maps import building_of
+    from mapexrl.prediction.held_out import HELD_OUT_ROOT, test_buildings
+    missing = [b for b in test_buildings() if not (HELD_OUT_ROOT / b / "manifest.json").exists()]
+    if missing:
+        print(f"(no held-out ensembles for {', '.join(missing)} in {HELD_OUT_ROOT}: skipped)")
+        return {}
+    test = maps_for("test").maps
+    starts = evaluation.load_eval_starts(test)
+    parts = []
+    for b in test_buildings():
+        ms = [m for m in test if building_of(m.map_id) == b]
+        snaps = quality.test_snapshots(ms, starts, n_starts=1 if quick else 3)
+        parts.append(quality.evaluate_quality(
+            ms, snaps, {"ensemble_held_out": EnsemblePredictor(HELD_OUT_ROOT / b, device="cpu", threads=2)}))
+    return quality_figures(pd.concat(parts), "ensemble_held_out", "predictor_held_out", observed=False)
+
+
 def run(quick: bool = False, weights_dir=DEFAULT_WEIGHTS, prefix: str = "predictor") -> dict:
     if not (weights_dir / "manifest.json").exists():
         print(f"(no predictor weights in {weights_dir}: predictor benchmarks skipped)")
@@ -39,19 +82,7 @@ def run(quick: bool = False, weights_dir=DEFAULT_WEIGHTS, prefix: str = "predict
     test = maps_for("test").maps
     snaps = quality.test_snapshots(test, evaluation.load_eval_starts(test), n_starts=1 if quick else 3)
     q = quality.evaluate_quality(test, snaps, {"ensemble": ens})
-    piv = q.pivot_table(index="level", columns="method", values="iou", aggfunc="mean")
-    gain = piv["ensemble"] - piv["observed"]
-    gain_thick = piv["ensemble"] - piv["thicken"]
-    mid = [lv for lv in piv.index if 0.39 < lv < 0.61]
-    out[f"{prefix}_gain_vs_observed_40_60"] = fig(gain[mid].mean(), "IoU", ">= +0.15")
-    out[f"{prefix}_gain_vs_thicken_40_60"] = fig(gain_thick[mid].mean(), "IoU", ">= +0.05")
-    out[f"{prefix}_min_gain_vs_observed"] = fig(gain.min(), "IoU", ">= 0 at every level")
-    for lv in piv.index:
-        out[f"{prefix}_iou_at_{int(round(lv * 100))}"] = fig(piv.loc[lv, "ensemble"], "IoU")
-        out[f"{prefix}_observed_iou_at_{int(round(lv * 100))}"] = fig(piv.loc[lv, "observed"], "IoU")
-    out[f"{prefix}_variance_auroc"] = fig(np.nanmean(q.auroc), "AUROC", ">= 0.75")
-    out[f"{prefix}_variance_auroc_50cm"] = fig(np.nanmean(q.auroc_tol),
-                                               "AUROC, errors within the metric's 50 cm forgiven")
+    out.update(quality_figures(q, "ensemble", prefix))
     if prefix == "predictor":
         # the quick profile from scratch: data generation (empty cache) and three members
         import tempfile
