@@ -7,7 +7,8 @@ unknown cells of the building, the AUROC for "the binarised mean is wrong" of:
   the members' logits, the mean probability itself and p(1 - p);
 * ``best f(mean, var)``: an optimistic ceiling for any score computed from the mean and the
   variance alone, the error rate of the cell's (mean, variance) bin (40 x 40 quantile bins) fitted
-  on the same snapshots it is scored on.
+  on the same snapshots it is scored on; ``best f(mean)`` the same from the mean alone (200
+  quantile bins).
 
 Also the bar's AUROC with "wrong" judged at the predictor's resolution (against the ground truth
 reduced to 0.2 m blocks, ``quality.coarse_oracle``): a 1-cell wall fills only half of the 2 x 2
@@ -68,9 +69,13 @@ def main() -> None:
     edges = np.linspace(0, 1, 41)[1:-1]
     key = np.digitize(mb, np.quantile(mb, edges)) * 100 + np.digitize(vb, np.quantile(vb, edges))
     rate = pd.Series(wb.astype(float)).groupby(key).mean()
+    key_mean = np.digitize(mb, np.quantile(mb, np.linspace(0, 1, 201)[1:-1]))
+    rate_mean = pd.Series(wb.astype(float)).groupby(key_mean).mean()
     off = 0
     for row, (mm, _, ww) in zip(rows, cells):
-        row["best f(mean, var)"] = quality.auroc(rate.loc[key[off:off + len(mm)]].to_numpy(), ww)
+        sl = slice(off, off + len(mm))
+        row["best f(mean)"] = quality.auroc(rate_mean.loc[key_mean[sl]].to_numpy(), ww)
+        row["best f(mean, var)"] = quality.auroc(rate.loc[key[sl]].to_numpy(), ww)
         off += len(mm)
     df = pd.DataFrame(rows)
     table = df.groupby("level").mean().T
@@ -79,8 +84,8 @@ def main() -> None:
     text = (f"Command: `python tools/auroc_scores.py` (2-core CPU, {time.perf_counter() - t0:.0f} s). "
             f"AUROC for the unknown building cells where the committed ensemble's binarised mean is "
             f"wrong, by coverage level, means over {len(snaps)} test snapshots. Scores are defined "
-            "in the tool's docstring; `best f(mean, var)` is fitted in-sample (an optimistic "
-            "ceiling).\n\n" + df_to_markdown(table) + "\n")
+            "in the tool's docstring; `best f(...)` are fitted in-sample (optimistic "
+            "ceilings).\n\n" + df_to_markdown(table) + "\n")
     (REPO_ROOT / "results" / "predictor" / "auroc_scores.md").write_text(text)
     print(text)
 

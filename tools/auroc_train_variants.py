@@ -1,11 +1,12 @@
 """Do differently *trained* ensembles rank their wrong cells better? A diagnostic for the AUROC bar
-(docs/deviations.md). Three 3-member ensembles, trained at an equal, reduced budget (500 steps per
+(docs/deviations.md). 3-member ensembles, trained at an equal, reduced budget (500 steps per
 member instead of 1600; the members' map subsets as in mapexrl.prediction.sets), scored on the
 test snapshots of mapexrl.prediction.quality beside the committed ensemble:
 
 * ``base``: independent members, as committed (pos_weight 2 for every member);
 * ``posw``: independent members with pos_weight 1 / 2 / 5, so that they disagree on how readily
-  a possible wall is called a wall;
+  a possible wall is called a wall; ``posw_wide`` and ``posw_xwide``: the same with 0.5 / 2 / 8 and
+  0.25 / 2 / 16;
 * ``wta``: the three members trained jointly with a relaxed winner-takes-all loss (stochastic
   multiple-choice learning): per crop, among the members whose subset holds the crop's map, the
   one with the lowest loss gets weight 0.9 and the other 0.1, so members specialise on different
@@ -39,7 +40,8 @@ from mapexrl.prediction.train import CropSampler, TrainConfig, train_member
 from mapexrl.sources import maps_for
 from mapexrl.tables import df_to_markdown
 
-POS_WEIGHTS = {"base": (2.0, 2.0, 2.0), "posw": (1.0, 2.0, 5.0)}
+POS_WEIGHTS = {"base": (2.0, 2.0, 2.0), "posw": (1.0, 2.0, 5.0), "posw_wide": (0.5, 2.0, 8.0),
+               "posw_xwide": (0.25, 2.0, 16.0)}
 
 
 def member_data():
@@ -118,7 +120,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=500)
     ap.add_argument("--dir", type=Path, default=REPO_ROOT / "work" / "auroc")
     args = ap.parse_args()
-    dirs = {v: args.dir / f"ens_{v}_{args.steps}" for v in ("wta", "base", "posw")}
+    dirs = {v: args.dir / f"ens_{v}_{args.steps}" for v in ("wta", "base", "posw", "posw_wide", "posw_xwide")}
     for v, d in dirs.items():
         train_variant(v, d, args.steps)
     t = time.perf_counter()
