@@ -37,7 +37,7 @@ def mean_ci(values, confidence: float = 0.95) -> tuple[float, float, int]:
     return float(x.mean()), float(half), n
 
 
-def _map_label(map_id: str) -> str:
+def map_label(map_id: str) -> str:
     return splits()["paper_names"].get(map_id, map_id)
 
 
@@ -46,11 +46,11 @@ def summarise(rows: pd.DataFrame, metrics=("reward", "final_iou")) -> pd.DataFra
     mean/ci where the paper has them. Maps keep the paper's Map 1..5 order; Combined last."""
     paper = paper_results()
     out = []
-    labels = sorted({_map_label(m) for m in rows["map"]},
+    labels = sorted({map_label(m) for m in rows["map"]},
                     key=lambda s: (not s.startswith("Map "), s))
     for method, g in rows.groupby("method", sort=False):
         for label in labels + [COMBINED]:
-            sub = g if label == COMBINED else g[g["map"].map(_map_label) == label]
+            sub = g if label == COMBINED else g[g["map"].map(map_label) == label]
             if not len(sub):
                 continue
             for metric in metrics:

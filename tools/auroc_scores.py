@@ -28,15 +28,19 @@ from mapexrl import evaluation
 from mapexrl.config import REPO_ROOT
 from mapexrl.grid import UNKNOWN
 from mapexrl.prediction import quality
-from mapexrl.prediction.data import FACTOR
+from mapexrl.prediction.data import to_fine
 from mapexrl.prediction.ensemble import EnsemblePredictor
 from mapexrl.sources import maps_for
 from mapexrl.tables import df_to_markdown
 
 
-def fine(a: np.ndarray, shape) -> np.ndarray:
-    """A 0.2 m array repeated to the simulator's 0.1 m cells."""
-    return np.repeat(np.repeat(a, FACTOR, 0), FACTOR, 1)[:shape[0], :shape[1]]
+def binned_rate(key: np.ndarray, wrong: np.ndarray) -> np.ndarray:
+    """Per cell, the error rate of all cells that share its bin ``key`` (fitted in-sample)."""
+    return pd.Series(wrong.astype(float)).groupby(key).transform("mean").to_numpy()
+
+
+def quantile_bin(x: np.ndarray, n: int) -> np.ndarray:
+    return np.digitize(x, np.quantile(x, np.linspace(0, 1, n + 1)[1:-1]))
 
 
 def main() -> None:
@@ -56,26 +60,23 @@ def main() -> None:
                   "var, Gaussian 1 cell": ndi.gaussian_filter(var, 1),
                   "logit var": np.log(q / (1 - q)).var(0), "mean p": mean, "p(1 - p)": mean * (1 - mean)}
         unknown = (obs == UNKNOWN) & m.building_mask
-        walls = fine(mean, m.shape) >= 0.5
+        walls = to_fine(mean, m.shape) >= 0.5
         wrong = (walls != m.ground_truth)[unknown]
         row = {"level": s["level"]}
-        row.update({k: quality.auroc(fine(v, m.shape)[unknown], wrong) for k, v in scores.items()})
-        row["var, wrong at 0.2 m"] = quality.auroc(fine(var, m.shape)[unknown],
+        row.update({k: quality.auroc(to_fine(v, m.shape)[unknown], wrong) for k, v in scores.items()})
+        row["var, wrong at 0.2 m"] = quality.auroc(to_fine(var, m.shape)[unknown],
                                                    (walls != quality.coarse_oracle(m))[unknown])
         rows.append(row)
-        cells.append((fine(mean, m.shape)[unknown], fine(var, m.shape)[unknown], wrong))
+        cells.append((to_fine(mean, m.shape)[unknown], to_fine(var, m.shape)[unknown], wrong))
     # the optimistic ceiling: in-sample error rate per (mean, var) quantile bin
     mb, vb, wb = (np.concatenate(c) for c in zip(*cells))
-    edges = np.linspace(0, 1, 41)[1:-1]
-    key = np.digitize(mb, np.quantile(mb, edges)) * 100 + np.digitize(vb, np.quantile(vb, edges))
-    rate = pd.Series(wb.astype(float)).groupby(key).mean()
-    key_mean = np.digitize(mb, np.quantile(mb, np.linspace(0, 1, 201)[1:-1]))
-    rate_mean = pd.Series(wb.astype(float)).groupby(key_mean).mean()
+    rate_mean = binned_rate(quantile_bin(mb, 200), wb)
+    rate = binned_rate(quantile_bin(mb, 40) * 100 + quantile_bin(vb, 40), wb)
     off = 0
     for row, (mm, _, ww) in zip(rows, cells):
         sl = slice(off, off + len(mm))
-        row["best f(mean)"] = quality.auroc(rate_mean.loc[key_mean[sl]].to_numpy(), ww)
-        row["best f(mean, var)"] = quality.auroc(rate.loc[key[sl]].to_numpy(), ww)
+        row["best f(mean)"] = quality.auroc(rate_mean[sl], ww)
+        row["best f(mean, var)"] = quality.auroc(rate[sl], ww)
         off += len(mm)
     df = pd.DataFrame(rows)
     table = df.groupby("level").mean().T

@@ -32,10 +32,11 @@ import torch.nn.functional as F
 from mapexrl import evaluation
 from mapexrl.config import REPO_ROOT
 from mapexrl.prediction import quality
-from mapexrl.prediction.data import DataConfig, build_dataset
-from mapexrl.prediction.ensemble import DEFAULT_WEIGHTS, EnsemblePredictor, _generated_map
+from mapexrl.prediction.data import DataConfig
+from mapexrl.prediction.ensemble import (DEFAULT_WEIGHTS, EnsemblePredictor, member_datasets,
+                                         member_map_ids)
 from mapexrl.prediction.model import MapUNet, ModelConfig
-from mapexrl.prediction.sets import PREDICTOR_GENERATED_SEEDS, ensemble_sets
+from mapexrl.prediction.sets import PREDICTOR_GENERATED_SEEDS
 from mapexrl.prediction.train import CropSampler, TrainConfig, train_member
 from mapexrl.sources import maps_for
 from mapexrl.tables import df_to_markdown
@@ -45,16 +46,9 @@ POS_WEIGHTS = {"base": (2.0, 2.0, 2.0), "posw": (1.0, 2.0, 5.0), "posw_wide": (0
 
 
 def member_data():
-    """The training snapshots (the pipeline's cache) and each member's map ids."""
-    kth = maps_for("train", announce=False)
-    sets = ensemble_sets(3, None, kth_ids=[m.map_id for m in kth.maps])
-    by_id = {m.map_id: m for m in kth.maps}
-    for s in PREDICTOR_GENERATED_SEEDS:
-        m = _generated_map(s)
-        by_id[m.map_id] = m
-    data = {d.map_id: d for d in build_dataset([by_id[i] for i in sorted(by_id)], DataConfig(seed=0),
-                                               progress=False)}
-    return data, [list(st.kth) + [f"gen_{g:05d}" for g in st.generated] for st in sets]
+    """The main ensemble's training snapshots (the pipeline's cache) and each member's map ids."""
+    data, sets, _ = member_datasets(DataConfig(seed=0), PREDICTOR_GENERATED_SEEDS, progress=False)
+    return data, [member_map_ids(st) for st in sets]
 
 
 def train_wta(data, member_ids, out: Path, steps: int, eps: float = 0.1, seed: int = 0,

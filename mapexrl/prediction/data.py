@@ -51,6 +51,12 @@ def block_count(mask: np.ndarray, factor: int = FACTOR) -> np.ndarray:
     return m.reshape(H, factor, W, factor).sum(axis=(1, 3)).astype(np.uint8)
 
 
+def to_fine(a: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """An array on the predictor's grid (last two axes) repeated to the simulator cells of a map
+    of ``shape``, the inverse of the 2 x 2 blocking (the border cropped back)."""
+    return np.repeat(np.repeat(a, FACTOR, -2), FACTOR, -1)[..., :shape[0], :shape[1]]
+
+
 def coarse_input(observed: np.ndarray) -> np.ndarray:
     """uint8 [2, h, w]: occupied and unknown cells per 2 x 2 block of the observed map.
     Cells beyond the map's bottom/right edge count as unknown."""

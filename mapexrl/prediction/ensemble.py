@@ -18,9 +18,9 @@ import torch
 from ..config import REPO_ROOT
 from ..maps import Map
 from ..predictors import Predictor, copy_known
-from .data import FACTOR, DataConfig, build_dataset, coarse_input
+from .data import DataConfig, build_dataset, coarse_input, to_fine
 from .model import MapUNet, ModelConfig
-from .sets import ensemble_sets
+from .sets import MemberSet, ensemble_sets
 from .train import PROFILES, TrainConfig, train_member
 
 DEFAULT_WEIGHTS = REPO_ROOT / "weights" / "predictor"
@@ -105,7 +105,7 @@ class EnsemblePredictor(Predictor):
         probs = self.coarse_probabilities(observed)
         # mean and (population) variance on the coarse grid, then repeated to 0.1 m cells
         both = torch.stack([probs.mean(0), probs.var(0, unbiased=False)]).float().cpu().numpy()
-        both = np.repeat(np.repeat(both, FACTOR, 1), FACTOR, 2)[:, :H, :W]
+        both = to_fine(both, (H, W))
         mean, var = np.ascontiguousarray(both[0]), np.ascontiguousarray(both[1])
         copy_known(observed, mean, var)
         return mean, var
@@ -118,6 +118,40 @@ def _generated_map(seed: int) -> Map:
     return map_from_raw(plan.map_id, plan.occ_map, plan.valid_space)
 
 
+def member_map_ids(st: MemberSet) -> list[str]:
+    """The map ids a member trains on: its KTH maps, then its generated plans."""
+    return list(st.kth) + [f"gen_{g:05d}" for g in st.generated]
+
+
+def member_datasets(data_cfg: DataConfig, generated_seeds, n_members: int = 3,
+                    held_out_building: str | None = None, data_dir=None,
+                    cache_dir: str | Path | None = None, progress: bool = True
+                    ) -> tuple[dict, list[MemberSet], bool]:
+    """The training snapshots of every map some member needs (built or read from the cache), each
+    member's maps (:func:`.sets.ensemble_sets`), and whether the KTH maps were found. Without
+    KTH data the generated training stand-ins take the KTH maps' place."""
+    from ..sources import maps_for
+    from .data import DEFAULT_CACHE
+
+    kth = maps_for("train", data_dir, announce=False)
+    kth_ids = [m.map_id for m in kth.maps] if kth.kth else []
+    sets = ensemble_sets(n_members, held_out_building, kth_ids=kth_ids,
+                         generated_seeds=generated_seeds)
+    if not kth.kth:
+        sets = [replace(s, kth=tuple(m.map_id for i, m in enumerate(kth.maps)
+                                     if n_members < 2 or i % n_members != k))
+                for k, s in enumerate(sets)]
+    by_id = {m.map_id: m for m in kth.maps}
+    for s in sorted({g for st in sets for g in st.generated}):
+        m = _generated_map(s)
+        by_id[m.map_id] = m
+    needed = sorted({i for st in sets for i in member_map_ids(st)})
+    data = {d.map_id: d for d in build_dataset([by_id[i] for i in needed], data_cfg,
+                                               cache_dir=Path(cache_dir or DEFAULT_CACHE),
+                                               progress=progress)}
+    return data, sets, bool(kth.kth)
+
+
 def train_ensemble(out_dir: str | Path = DEFAULT_WEIGHTS, profile: str = "paper", seed: int = 0,
                    held_out_building: str | None = None, data_dir=None, n_members: int = 3,
                    train_cfg: TrainConfig | None = None, model_cfg: ModelConfig = ModelConfig(),
@@ -126,7 +160,6 @@ def train_ensemble(out_dir: str | Path = DEFAULT_WEIGHTS, profile: str = "paper"
     """Build (or load from the cache) the training snapshots, train the members, write the
     manifest. Resumable: finished members are kept, a member in progress resumes from its
     checkpoint. Returns the weights folder."""
-    from ..sources import maps_for
     from .sets import PREDICTOR_GENERATED_SEEDS
 
     out = Path(out_dir)
@@ -140,28 +173,14 @@ def train_ensemble(out_dir: str | Path = DEFAULT_WEIGHTS, profile: str = "paper"
             DataConfig(seed=seed, planners=("nearest",), starts_per_map=1, budget_steps=150)
     gen_seeds = generated_seeds if generated_seeds is not None else (
         PREDICTOR_GENERATED_SEEDS if profile == "paper" else PREDICTOR_GENERATED_SEEDS[:3])
-    kth = maps_for("train", data_dir, announce=False)
-    kth_ids = [m.map_id for m in kth.maps] if kth.kth else []
-    sets = ensemble_sets(n_members, held_out_building, kth_ids=kth_ids, generated_seeds=gen_seeds)
-    if not kth.kth:  # no KTH data: the generated training stand-ins join the generated plans
-        sets = [replace(s, kth=tuple(m.map_id for i, m in enumerate(kth.maps)
-                                     if n_members < 2 or i % n_members != k))
-                for k, s in enumerate(sets)]
-    by_id = {m.map_id: m for m in kth.maps}
-    for s in sorted({g for st in sets for g in st.generated}):
-        m = _generated_map(s)
-        by_id[m.map_id] = m
-    needed = sorted({i for st in sets for i in st.kth} | {f"gen_{g:05d}" for st in sets for g in st.generated})
     t0 = time.perf_counter()
-    from .data import DEFAULT_CACHE
-    data = {d.map_id: d for d in build_dataset([by_id[i] for i in needed], data_cfg,
-                                               cache_dir=Path(cache_dir or DEFAULT_CACHE),
-                                               progress=progress)}
+    data, sets, kth = member_datasets(data_cfg, gen_seeds, n_members, held_out_building, data_dir,
+                                      cache_dir, progress)
     data_time = time.perf_counter() - t0
     members = []
     t1 = time.perf_counter()
     for k, st in enumerate(sets):
-        ids = list(st.kth) + [f"gen_{g:05d}" for g in st.generated]
+        ids = member_map_ids(st)
         member_dir = out / f"member_{k}"
         train_member([data[i] for i in ids], member_dir, replace(train_cfg, seed=seed * 1000 + k),
                      model_cfg, progress=progress, desc=f"member {k}",
@@ -170,7 +189,7 @@ def train_ensemble(out_dir: str | Path = DEFAULT_WEIGHTS, profile: str = "paper"
                         "generated_seeds": list(st.generated)})
     manifest = {"model": model_cfg.to_dict(), "train": asdict(train_cfg), "data": asdict(data_cfg),
                 "profile": profile, "seed": seed, "held_out_building": held_out_building,
-                "kth": kth.kth, "members": members,
+                "kth": kth, "members": members,
                 "n_snapshots": int(sum(len(d.inputs) for d in data.values())),
                 "data_time_s": round(data_time, 1), "train_time_s": round(time.perf_counter() - t1, 1)}
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1))

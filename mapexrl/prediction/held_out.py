@@ -37,7 +37,7 @@ def summary(results=REPO_ROOT / "results") -> str:
     markdown and writes ``held_out.{md,csv}`` beside the per-building files."""
     import pandas as pd
 
-    from ..tables import _map_label, mean_ci, summarise
+    from ..tables import COMBINED, map_label, mean_ci, summarise
     out = Path(results) / "predictor"
     missing = [b for b in test_buildings() if not (out / f"held_out_{b}.csv").exists()]
     if missing:
@@ -75,8 +75,8 @@ def summary(results=REPO_ROOT / "results") -> str:
         pair = rows[1].merge(rows[0], on=key, suffixes=("_held_out", "_main"))
         pair["diff"] = pair["reward_held_out"] - pair["reward_main"]
         cells = {}
-        groups = sorted((_map_label(m), g) for m, g in pair.groupby("map"))
-        for label, g in groups + [("Combined", pair)]:
+        groups = sorted((map_label(m), g) for m, g in pair.groupby("map"))
+        for label, g in groups + [(COMBINED, pair)]:
             mean, half, k = mean_ci(g["diff"])
             cells[label] = f"{mean:+.1f} ± {half:.1f} ({k})"
         md += ["Paired by start (held-out minus main ensemble; mean ± 95 % CI, episodes):\n",

@@ -31,7 +31,7 @@ from ..config import Config, EpisodeConfig
 from ..grid import OCCUPIED, UNKNOWN
 from ..maps import Map
 from ..metrics import IoUMetric, coverage, dilate
-from .data import FACTOR, block_count
+from .data import block_count, to_fine
 
 LEVELS = (0.2, 0.4, 0.6, 0.8)
 
@@ -70,9 +70,7 @@ def thicken_prediction(observed: np.ndarray, cells: int = 4) -> np.ndarray:
 
 def coarse_oracle(m: Map) -> np.ndarray:
     """bool: the ground truth at the predictor's resolution, repeated to simulator cells."""
-    H, W = m.shape
-    c = block_count(m.ground_truth) > 0
-    return np.repeat(np.repeat(c, FACTOR, 0), FACTOR, 1)[:H, :W]
+    return to_fine(block_count(m.ground_truth) > 0, m.shape)
 
 
 def auroc(scores: np.ndarray, positive: np.ndarray) -> float:
