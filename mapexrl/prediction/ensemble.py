@@ -19,7 +19,7 @@ from ..config import REPO_ROOT
 from ..maps import Map
 from ..predictors import Predictor, copy_known
 from .data import DataConfig, build_dataset, coarse_input, to_fine
-from .model import MapUNet, ModelConfig
+from .model import ModelConfig, load_network
 from .sets import MemberSet, ensemble_sets
 from .train import PROFILES, TrainConfig, train_member
 
@@ -65,8 +65,6 @@ class EnsemblePredictor(Predictor):
         self.device = torch.device(device) if device else default_device()
         if threads is not None:
             torch.set_num_threads(threads)
-        cfg = ModelConfig(**{k: tuple(v) if isinstance(v, list) else v
-                             for k, v in self.manifest["model"].items()})
         if precision == "auto":
             precision = "bf16" if (self.device.type == "cpu" and cpu_has_bf16()) else "fp32"
         if precision not in ("fp32", "bf16"):
@@ -75,12 +73,8 @@ class EnsemblePredictor(Predictor):
         self.dtype = torch.bfloat16 if precision == "bf16" else torch.float32
         self.members = []
         for member in self.manifest["members"]:
-            net = MapUNet(cfg)
-            path = self.weights_dir / member["dir"] / "weights.pt"
-            try:
-                net.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
-            except FileNotFoundError:
-                raise FileNotFoundError(f"{path}: member weights missing") from None
+            net = load_network(self.weights_dir / member["dir"] / "weights.pt",
+                               self.manifest["model"])
             net.eval().to(self.device, self.dtype)
             if self.device.type == "cpu":
                 net = net.to(memory_format=torch.channels_last)

@@ -8,10 +8,13 @@ building scale. Sizes need not be multiples of 8: inputs are padded (as unknown)
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+
+from .ffc import FFCConfig, FFCUNet
 
 
 @dataclass(frozen=True)
@@ -82,3 +85,45 @@ class MapUNet(nn.Module):
 
 def n_parameters(model: nn.Module) -> int:
     return sum(p.numel() for p in model.parameters())
+
+
+class WeightsError(ValueError):
+    """A weights file that is missing, unreadable or of another architecture (the message names
+    the file and what was expected)."""
+
+
+def network_from_config(model: dict) -> nn.Module:
+    """The network a manifest's ``model`` entry describes: ``arch`` ``"ffc_unet"``
+    (:class:`.ffc.FFCUNet`) or, without ``arch``, the compact :class:`MapUNet`."""
+    d = {k: tuple(v) if isinstance(v, list) else v for k, v in model.items()}
+    arch = d.pop("arch", "unet")
+    if arch == "ffc_unet":
+        return FFCUNet(FFCConfig(**d))
+    if arch == "unet":
+        return MapUNet(ModelConfig(**d))
+    raise WeightsError(f"unknown predictor architecture {arch!r} (expected 'unet' or 'ffc_unet')")
+
+
+def load_network(path, model: dict) -> nn.Module:
+    """Build the network of ``model`` and load ``path`` into it, or one clear :class:`WeightsError`
+    naming the file: missing, truncated / not a torch file, or weights of another architecture."""
+    path = Path(path)
+    net = network_from_config(model)
+    if not path.is_file():
+        raise WeightsError(f"{path}: predictor weights missing")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:   # truncated zip, empty file, pickle of something else
+        raise WeightsError(f"{path}: not a readable torch weights file ({type(e).__name__}); "
+                           f"expected the state dict of a {type(net).__name__}") from None
+    if not isinstance(state, dict):
+        raise WeightsError(f"{path}: holds a {type(state).__name__}, expected a state dict")
+    try:
+        net.load_state_dict(state)
+    except RuntimeError:
+        want = sum(p.numel() for p in net.parameters())
+        got = sum(v.numel() for v in state.values() if hasattr(v, "numel"))
+        raise WeightsError(f"{path}: weights of another architecture ({len(state)} tensors, "
+                           f"{got} values) where the manifest describes a {type(net).__name__} "
+                           f"{model} ({want} parameters)") from None
+    return net

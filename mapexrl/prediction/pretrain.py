@@ -74,7 +74,7 @@ class PretrainConfig:
 
 
 PROFILES = {
-    "quick": PretrainConfig(steps=6, batch_size=2, crop=128, pool_size=3, checkpoint_every=3,
+    "quick": PretrainConfig(steps=4, batch_size=2, crop=64, pool_size=2, checkpoint_every=2,
                             log_every=1),
     "paper": PretrainConfig(),
 }
@@ -138,16 +138,20 @@ def explore_snapshots(entry: PlanEntry, rng: np.random.Generator, n_snapshots: i
 class GeneratedCrops:
     """Random augmented crops of exploration snapshots of a changing pool of generated plans."""
 
-    def __init__(self, cfg: PretrainConfig, rng: np.random.Generator, next_seed: int | None = None,
-                 pool_seeds: list[int] | None = None):
+    def __init__(self, cfg, rng: np.random.Generator, state: dict | None = None):
+        """``cfg``: crop, pool_size, replace_per_step, snapshots_per_trajectory and seed (a
+        :class:`PretrainConfig` or a fine-tuning config); ``state``: from :meth:`state`."""
         self.cfg = cfg
         self.rng = rng
-        self.next_seed = PRETRAIN_SEEDS_START + cfg.seed * 10_000_000 if next_seed is None else next_seed
-        if pool_seeds is None:
+        if state is None:
+            self.next_seed = PRETRAIN_SEEDS_START + cfg.seed * 10_000_000
             pool_seeds = list(range(self.next_seed, self.next_seed + cfg.pool_size))
             self.next_seed += cfg.pool_size
+            self.plans_seen = cfg.pool_size
+        else:
+            self.next_seed, pool_seeds = state["next_seed"], state["pool_seeds"]
+            self.plans_seen = state["plans_seen"]
         self.pool = [PlanEntry(s) for s in pool_seeds]
-        self.plans_seen = len(self.pool)
 
     def state(self) -> dict:
         return {"next_seed": self.next_seed, "pool_seeds": [e.seed for e in self.pool],
@@ -214,28 +218,38 @@ def committed_loss(logits, target, weight, pos_weight: float, sharpen: float) ->
     return total / weight.sum().clamp_min(1.0)
 
 
-def pretrain_trunk(out_dir: str | Path = DEFAULT_TRUNK, cfg: PretrainConfig = PretrainConfig(),
-                   model_cfg: FFCConfig = FFCConfig(), progress: bool = True) -> Path:
-    """Pretrain the trunk into ``out_dir`` (weights.pt, train_log.csv, trunk.json); resumable."""
+def train_resumable(out_dir: str | Path, make_model, cfg, make_source, desc: str,
+                    meta_file: str, meta: dict, progress: bool = True,
+                    max_minutes: float | None = None, stop_after_steps: int | None = None
+                    ) -> Path | None:
+    """The training loop shared by the trunk's pretraining and the members' fine-tuning.
+
+    ``make_model()`` builds the network after the seeding (its initial weights, or the trunk's
+    for fine-tuning); ``cfg`` carries steps, batch_size, lr, weight_decay, pos_weight, sharpen, seed, threads,
+    log_every, checkpoint_every and checkpoint_minutes; ``make_source(rng, state)`` builds the
+    crop source (``sample``, ``refresh``, ``state``, ``plans_seen``), from a checkpoint's state
+    when resuming. Writes ``weights.pt``, ``train_log.csv`` and ``meta_file`` into ``out_dir``.
+    ``max_minutes`` / ``stop_after_steps`` end this invocation early (after a checkpoint), so a
+    long run is split into runs of bounded length: it then returns None, and a later call
+    continues where it stopped. Returns the weights path once the last step is done."""
     from tqdm.auto import tqdm
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     weights = out / "weights.pt"
-    if weights.exists() and (out / "trunk.json").exists():
+    if weights.exists() and (out / meta_file).exists():
         return weights
     torch.set_num_threads(cfg.threads)
     torch.use_deterministic_algorithms(True)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng([cfg.seed, 7])
-    model = FFCUNet(model_cfg).to(memory_format=torch.channels_last)
+    model = make_model().to(memory_format=torch.channels_last)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr, total_steps=cfg.steps,
                                                 pct_start=0.05)
     ckpt = out / "checkpoint.pt"
     log_path = out / "train_log.csv"
-    step, elapsed_before = 0, 0.0
-    crops_state = None
+    step, elapsed_before, source_state = 0, 0.0, None
     if ckpt.exists():
         state = torch.load(ckpt, weights_only=False)
         model.load_state_dict(state["model"])
@@ -243,14 +257,10 @@ def pretrain_trunk(out_dir: str | Path = DEFAULT_TRUNK, cfg: PretrainConfig = Pr
         sched.load_state_dict(state["sched"])
         torch.set_rng_state(state["torch_rng"])
         rng.bit_generator.state = state["np_rng"]
-        step, elapsed_before, crops_state = state["step"], state["elapsed_s"], state["crops"]
+        step, elapsed_before, source_state = state["step"], state["elapsed_s"], state["crops"]
     elif log_path.exists():
         log_path.unlink()
-    crops = GeneratedCrops(cfg, rng, **({} if crops_state is None else
-                                        {"next_seed": crops_state["next_seed"],
-                                         "pool_seeds": crops_state["pool_seeds"]}))
-    if crops_state is not None:
-        crops.plans_seen = crops_state["plans_seen"]
+    source = make_source(rng, source_state)
 
     def save_checkpoint():
         tmp = ckpt.with_suffix(".tmp")
@@ -258,13 +268,11 @@ def pretrain_trunk(out_dir: str | Path = DEFAULT_TRUNK, cfg: PretrainConfig = Pr
                     "sched": sched.state_dict(), "torch_rng": torch.get_rng_state(),
                     "np_rng": rng.bit_generator.state, "step": step,
                     "elapsed_s": elapsed_before + time.perf_counter() - t_start,
-                    "crops": crops.state()}, tmp)
+                    "crops": source.state()}, tmp)
         os.replace(tmp, ckpt)
 
-    bar = tqdm(total=cfg.steps, initial=step, desc="pretrain trunk", disable=not progress,
-               unit="step")
-    t_start = time.perf_counter()
-    last_ckpt = time.perf_counter()
+    bar = tqdm(total=cfg.steps, initial=step, desc=desc, disable=not progress, unit="step")
+    t_start = last_ckpt = time.perf_counter()
     data_s = 0.0
     running = []
     model.train()
@@ -274,8 +282,8 @@ def pretrain_trunk(out_dir: str | Path = DEFAULT_TRUNK, cfg: PretrainConfig = Pr
             writer.writerow(["step", "loss", "lr", "elapsed_s", "data_s", "plans_seen"])
         while step < cfg.steps:
             t0 = time.perf_counter()
-            x, y, w = crops.sample(cfg.batch_size)
-            crops.refresh()
+            x, y, w = source.sample(cfg.batch_size)
+            source.refresh()
             data_s += time.perf_counter() - t0
             loss = committed_loss(model(x.contiguous(memory_format=torch.channels_last)), y, w,
                                   cfg.pos_weight, cfg.sharpen)
@@ -289,26 +297,43 @@ def pretrain_trunk(out_dir: str | Path = DEFAULT_TRUNK, cfg: PretrainConfig = Pr
             if step % cfg.log_every == 0 or step == cfg.steps:
                 writer.writerow([step, float(np.mean(running)), sched.get_last_lr()[0],
                                  round(elapsed_before + time.perf_counter() - t_start, 1),
-                                 round(data_s, 1), crops.plans_seen])
+                                 round(data_s, 1), source.plans_seen])
                 f.flush()
-                bar.set_postfix(loss=f"{np.mean(running):.4f}", plans=crops.plans_seen)
+                bar.set_postfix(loss=f"{np.mean(running):.4f}", plans=source.plans_seen)
                 running = []
-            if step < cfg.steps and (step % cfg.checkpoint_every == 0 or
+            stop = step < cfg.steps and (
+                (stop_after_steps is not None and step >= stop_after_steps) or
+                (max_minutes is not None and time.perf_counter() - t_start > 60 * max_minutes))
+            if step < cfg.steps and (stop or step % cfg.checkpoint_every == 0 or
                                      time.perf_counter() - last_ckpt > 60 * cfg.checkpoint_minutes):
                 save_checkpoint()
                 last_ckpt = time.perf_counter()
+            if stop:
+                bar.close()
+                return None
     bar.close()
     tmp = weights.with_suffix(".tmp")
     torch.save(model.state_dict(), tmp)
     os.replace(tmp, weights)
-    meta = {"model": model_cfg.to_dict(), "pretrain": asdict(cfg),
-            "n_parameters": n_parameters(model), "plans_seen": crops.plans_seen,
-            "crops_seen": cfg.steps * cfg.batch_size,
+    meta = {**meta, "config": asdict(cfg), "n_parameters": n_parameters(model),
+            "plans_seen": source.plans_seen, "crops_seen": cfg.steps * cfg.batch_size,
             "train_time_s": round(elapsed_before + time.perf_counter() - t_start, 1)}
-    (out / "trunk.json").write_text(json.dumps(meta, indent=1))
+    (out / meta_file).write_text(json.dumps(meta, indent=1))
     if ckpt.exists():
         ckpt.unlink()
     return weights
+
+
+def pretrain_trunk(out_dir: str | Path = DEFAULT_TRUNK, cfg: PretrainConfig = PretrainConfig(),
+                   model_cfg: FFCConfig = FFCConfig(), progress: bool = True,
+                   max_minutes: float | None = None, stop_after_steps: int | None = None
+                   ) -> Path | None:
+    """Pretrain the trunk on generated plans into ``out_dir`` (weights.pt, train_log.csv,
+    trunk.json); resumable, see :func:`train_resumable`."""
+    return train_resumable(out_dir, lambda: FFCUNet(model_cfg), cfg,
+                           lambda rng, state: GeneratedCrops(cfg, rng, state), "pretrain trunk",
+                           "trunk.json", {"model": model_cfg.to_dict()}, progress, max_minutes,
+                           stop_after_steps)
 
 
 def main(argv=None) -> int:
@@ -321,6 +346,8 @@ def main(argv=None) -> int:
     p.add_argument("--profile", choices=sorted(PROFILES), default="paper")
     p.add_argument("--steps", type=int, default=None)
     p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--max-minutes", type=float, default=None,
+                   help="stop (after a checkpoint) once this invocation has run this long")
     a = p.parse_args(argv)
     cfg = PROFILES[a.profile]
     from dataclasses import replace
@@ -328,7 +355,8 @@ def main(argv=None) -> int:
         cfg = replace(cfg, steps=a.steps)
     if a.threads is not None:
         cfg = replace(cfg, threads=a.threads)
-    print(pretrain_trunk(a.out, cfg))
+    done = pretrain_trunk(a.out, cfg, max_minutes=a.max_minutes)
+    print(f"finished: {done}" if done else f"stopped after {a.max_minutes} min; rerun to continue")
     return 0
 
 

@@ -1,0 +1,90 @@
+"""The building-scale predictor: FFC U-Net shapes and receptive field, on-the-fly exploration
+snapshots, the committed loss, and resumable pretraining."""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from mapexrl.grid import UNKNOWN
+from mapexrl.prediction.ffc import FFCConfig, FFCUNet
+from mapexrl.prediction.model import MapUNet, ModelConfig
+from mapexrl.prediction.pretrain import (PROFILES, PlanEntry, committed_loss, explore_snapshots,
+                                         pretrain_trunk)
+
+SMALL = FFCConfig(widths=(4, 4, 8, 8, 8), n_ffc_blocks=1)
+
+
+def test_output_matches_any_input_size():
+    net = FFCUNet(SMALL).eval()
+    with torch.inference_mode():
+        for h, w in [(16, 16), (37, 53), (5, 70)]:
+            assert net(torch.rand(2, 2, h, w)).shape == (2, 1, h, w)
+        # bfloat16 (the FFT runs in float32 inside) gives the same shape and a close answer
+        x = torch.rand(1, 2, 32, 48)
+        a, b = net(x), net.to(torch.bfloat16)(x.to(torch.bfloat16)).float()
+    assert b.shape == a.shape and torch.allclose(a, b, atol=0.3)
+
+
+def _gradient_reach(net: torch.nn.Module, w: int) -> float:
+    """|d out[0, 0, 8, 8] / d input| summed over the columns at least w - 64 cells away."""
+    net.eval()
+    x = torch.rand(1, 2, 32, w, generator=torch.Generator().manual_seed(1)).requires_grad_()
+    net(x)[0, 0, 8, 8].backward()
+    return float(x.grad[..., w - 64:].abs().sum())
+
+
+def test_fourier_units_see_the_whole_map_and_the_dilated_unet_does_not():
+    torch.manual_seed(0)
+    w = 1024   # 205 m on the 0.2 m grid
+    assert _gradient_reach(FFCUNet(SMALL), w) > 0
+    assert _gradient_reach(MapUNet(ModelConfig(base_channels=4)), w) == 0
+
+
+def test_parameter_count_of_the_default_network_fits_the_weights_bar():
+    n = sum(p.numel() for p in FFCUNet().parameters())
+    assert n * 4 <= 10e6   # at most 10 MB of float32 weights per member
+
+
+def test_exploration_snapshots_grow_and_only_reveal_what_is_there():
+    entry = PlanEntry(1_000_000)
+    rng = np.random.default_rng(3)
+    snaps = explore_snapshots(entry, rng, 3)
+    assert len(snaps) == 3
+    unknown = [int(s[1].sum()) for s in snaps]
+    assert unknown == sorted(unknown, reverse=True)      # later snapshots know more
+    full = snaps[-1]
+    assert full[1].sum() < full[1].size * 4              # something was seen
+    # an occupied count in a block needs a wall there in the ground truth
+    assert not np.any((full[0] > 0) & (entry.target == 0))
+    # the same random stream gives the same snapshots
+    again = explore_snapshots(entry, np.random.default_rng(3), 3)
+    assert all(np.array_equal(a, b) for a, b in zip(snaps, again))
+
+
+def test_committed_loss_prefers_a_confident_free_answer_on_free_cells():
+    target = torch.zeros(1, 1, 4, 4)
+    weight = torch.ones(1, 1, 4, 4)
+    unsure = committed_loss(torch.zeros(1, 1, 4, 4), target, weight, 1.0, 0.1)
+    sure = committed_loss(torch.full((1, 1, 4, 4), -4.0), target, weight, 1.0, 0.1)
+    assert sure < unsure
+    # the entropy term is the binary entropy: log 2 per cell at p = 0.5
+    only_entropy = committed_loss(torch.zeros(1, 1, 4, 4), target, weight, 1.0, 1.0) - \
+        committed_loss(torch.zeros(1, 1, 4, 4), target, weight, 1.0, 0.0)
+    assert abs(float(only_entropy) - np.log(2)) < 1e-5
+
+
+def test_pretraining_resumes_to_the_same_weights(tmp_path):
+    cfg = PROFILES["quick"]
+    small = SMALL
+    whole = pretrain_trunk(tmp_path / "whole", cfg, small, progress=False)
+    assert pretrain_trunk(tmp_path / "split", cfg, small, progress=False,
+                          stop_after_steps=2) is None
+    assert (tmp_path / "split" / "checkpoint.pt").exists()
+    split = pretrain_trunk(tmp_path / "split", cfg, small, progress=False)
+    a = torch.load(whole, weights_only=True)
+    b = torch.load(split, weights_only=True)
+    assert a.keys() == b.keys()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert not (tmp_path / "split" / "checkpoint.pt").exists()
+    log = (tmp_path / "split" / "train_log.csv").read_text().strip().splitlines()
+    assert [int(r.split(",")[0]) for r in log[1:]] == list(range(1, cfg.steps + 1))
