@@ -3,6 +3,7 @@ snapshots, the committed loss, and resumable pretraining."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from mapexrl.grid import UNKNOWN
@@ -88,3 +89,50 @@ def test_pretraining_resumes_to_the_same_weights(tmp_path):
     assert not (tmp_path / "split" / "checkpoint.pt").exists()
     log = (tmp_path / "split" / "train_log.csv").read_text().strip().splitlines()
     assert [int(r.split(",")[0]) for r in log[1:]] == list(range(1, cfg.steps + 1))
+
+
+def test_finetuned_ensemble_loads_as_a_predictor_and_refuses_test_maps(tmp_path):
+    from mapexrl.grid import new_observed_map
+    from mapexrl.prediction.ensemble import EnsemblePredictor
+    from mapexrl.prediction.finetune import MEMBERS, finetune_ensemble
+    from mapexrl.prediction.pretrain import generated_map
+    from mapexrl.maps import Map, split_ids
+
+    cfg = PROFILES["quick"]
+    pretrain_trunk(tmp_path / "ens" / "trunk", cfg, SMALL, progress=False)
+    maps_ = [generated_map(7), generated_map(8)]       # stand-ins for the training maps
+    out = finetune_ensemble(maps_, tmp_path / "ens", tmp_path / "ens" / "trunk", "quick",
+                            members=MEMBERS[:2], progress=False)
+    manifest = __import__("json").loads((out / "manifest.json").read_text())
+    assert [m["recipe"] for m in manifest["members"]] == list(MEMBERS[:2])
+    pred = EnsemblePredictor(out, device="cpu", precision="fp32")
+    m = maps_[0]
+    obs = new_observed_map(m.shape)
+    obs[:20, :20] = 0.0
+    mean, var = pred.predict(obs)
+    assert mean.shape == var.shape == m.shape
+    assert np.all(mean[:20, :20] == 0) and np.all(var[:20, :20] == 0)   # known cells copied
+    assert 0 <= mean.min() and mean.max() <= 1 and var.max() > 0          # two members differ
+    test_map = Map(split_ids("test")[0], m.ground_truth, m.valid_space, m.building_mask)
+    with pytest.raises(ValueError, match="test maps"):
+        finetune_ensemble([test_map], tmp_path / "bad", tmp_path / "ens" / "trunk", "quick")
+
+
+def test_a_broken_weights_file_gets_one_line_naming_it(tmp_path):
+    from mapexrl.prediction.model import WeightsError, load_network
+
+    model = SMALL.to_dict()
+    path = tmp_path / "weights.pt"
+    with pytest.raises(WeightsError, match="weights.pt: predictor weights missing"):
+        load_network(path, model)
+    torch.save(FFCUNet(SMALL).state_dict(), path)
+    assert load_network(path, model) is not None
+    path.write_bytes(path.read_bytes()[:1000])           # truncated
+    with pytest.raises(WeightsError, match="weights.pt: not a readable torch weights file"):
+        load_network(path, model)
+    path.write_bytes(b"")                                # empty
+    with pytest.raises(WeightsError, match="not a readable"):
+        load_network(path, model)
+    torch.save(FFCUNet(FFCConfig(widths=(4, 4, 8, 8, 16), n_ffc_blocks=1)).state_dict(), path)
+    with pytest.raises(WeightsError, match="another architecture"):
+        load_network(path, model)

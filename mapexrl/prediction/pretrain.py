@@ -93,11 +93,14 @@ def _ground_truth_observed(m: Map) -> np.ndarray:
 
 
 class PlanEntry:
-    """One generated plan with what the explorer needs, computed once."""
+    """One floor plan with what the explorer needs, computed once: a generated plan by its seed,
+    or any :class:`~mapexrl.maps.Map` (the KTH training maps when fine-tuning)."""
 
-    def __init__(self, seed: int):
+    def __init__(self, seed: int | None = None, m: Map | None = None):
+        if (seed is None) == (m is None):
+            raise ValueError("PlanEntry needs a generated plan's seed or a map, not both")
         self.seed = seed
-        self.map = generated_map(seed)
+        self.map = generated_map(seed) if m is None else m
         self.trav = np.argwhere(traversable_region(self.map))
         self.cost = cost_map(_ground_truth_observed(self.map))
         self.target, self.mask = coarse_target(self.map)
