@@ -136,3 +136,21 @@ def test_a_broken_weights_file_gets_one_line_naming_it(tmp_path):
     torch.save(FFCUNet(FFCConfig(widths=(4, 4, 8, 8, 16), n_ffc_blocks=1)).state_dict(), path)
     with pytest.raises(WeightsError, match="another architecture"):
         load_network(path, model)
+
+
+def test_a_committed_portable_checkpoint_continues_the_run(tmp_path):
+    from mapexrl.prediction.pretrain import export_portable_checkpoint
+
+    cfg = PROFILES["quick"]
+    whole = torch.load(pretrain_trunk(tmp_path / "whole", cfg, SMALL, progress=False),
+                       weights_only=True)
+    pretrain_trunk(tmp_path / "split", cfg, SMALL, progress=False, stop_after_steps=2)
+    export_portable_checkpoint(tmp_path / "split")
+    (tmp_path / "split" / "checkpoint.pt").unlink()          # a fresh clone has only resume.pt
+    split = torch.load(pretrain_trunk(tmp_path / "split", cfg, SMALL, progress=False),
+                       weights_only=True)
+    assert not (tmp_path / "split" / "resume.pt").exists()
+    # bfloat16 moments: close to the uninterrupted run, not necessarily identical
+    for k in whole:
+        if whole[k].is_floating_point():
+            assert torch.allclose(whole[k], split[k], atol=1e-2), k

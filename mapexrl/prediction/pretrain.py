@@ -251,10 +251,13 @@ def train_resumable(out_dir: str | Path, make_model, cfg, make_source, desc: str
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr, total_steps=cfg.steps,
                                                 pct_start=0.05)
     ckpt = out / "checkpoint.pt"
+    portable = out / PORTABLE_CHECKPOINT
     log_path = out / "train_log.csv"
     step, elapsed_before, source_state = 0, 0.0, None
-    if ckpt.exists():
-        state = torch.load(ckpt, weights_only=False)
+    if ckpt.exists() or portable.exists():
+        state = torch.load(ckpt if ckpt.exists() else portable, weights_only=False)
+        if not ckpt.exists():
+            state["opt"] = _widen(state["opt"])
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["opt"])
         sched.load_state_dict(state["sched"])
@@ -322,9 +325,41 @@ def train_resumable(out_dir: str | Path, make_model, cfg, make_source, desc: str
             "plans_seen": source.plans_seen, "crops_seen": cfg.steps * cfg.batch_size,
             "train_time_s": round(elapsed_before + time.perf_counter() - t_start, 1)}
     (out / meta_file).write_text(json.dumps(meta, indent=1))
-    if ckpt.exists():
-        ckpt.unlink()
+    for path in (ckpt, portable):
+        if path.exists():
+            path.unlink()
     return weights
+
+
+#: the committable form of a checkpoint (optimiser moments in bfloat16, about half the size)
+PORTABLE_CHECKPOINT = "resume.pt"
+
+
+def _narrow(opt_state: dict) -> dict:
+    return {**opt_state, "state": {k: {n: (t.to(torch.bfloat16) if torch.is_tensor(t) and
+                                           t.is_floating_point() and t.dim() else t)
+                                       for n, t in v.items()}
+                                   for k, v in opt_state["state"].items()}}
+
+
+def _widen(opt_state: dict) -> dict:
+    return {**opt_state, "state": {k: {n: (t.float() if torch.is_tensor(t) and
+                                           t.dtype == torch.bfloat16 else t)
+                                       for n, t in v.items()}
+                                   for k, v in opt_state["state"].items()}}
+
+
+def export_portable_checkpoint(out_dir: str | Path) -> Path:
+    """Write ``resume.pt`` from the run's ``checkpoint.pt``: the same state with the optimiser's
+    moments in bfloat16, small enough to commit so that a fresh clone continues the run (a
+    resume from it is close to, not bit-identical with, an uninterrupted run)."""
+    out = Path(out_dir)
+    state = torch.load(out / "checkpoint.pt", weights_only=False)
+    state["opt"] = _narrow(state["opt"])
+    tmp = out / (PORTABLE_CHECKPOINT + ".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, out / PORTABLE_CHECKPOINT)
+    return out / PORTABLE_CHECKPOINT
 
 
 def pretrain_trunk(out_dir: str | Path = DEFAULT_TRUNK, cfg: PretrainConfig = PretrainConfig(),
@@ -351,7 +386,12 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--max-minutes", type=float, default=None,
                    help="stop (after a checkpoint) once this invocation has run this long")
+    p.add_argument("--export", action="store_true",
+                   help="only write the committable resume.pt from the run's checkpoint.pt")
     a = p.parse_args(argv)
+    if a.export:
+        print(export_portable_checkpoint(a.out))
+        return 0
     cfg = PROFILES[a.profile]
     from dataclasses import replace
     if a.steps is not None:
