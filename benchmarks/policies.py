@@ -10,10 +10,10 @@ from dataclasses import replace
 import numpy as np
 import torch
 
-from mapexrl import policies
+from mapexrl.artifacts import PREDICTOR_WEIGHTS
 from mapexrl.envs import FrontierExplorationEnv
-from mapexrl.predictors import make_predictor
-from mapexrl.prediction.ensemble import DEFAULT_WEIGHTS
+from mapexrl.registry import predictor_factory
+from mapexrl.rl import extractor, training
 
 from .core import fig
 
@@ -22,13 +22,13 @@ def run(quick: bool = False) -> dict:
     from stable_baselines3 import SAC
 
     torch.set_num_threads(2)
-    name = "ensemble" if (DEFAULT_WEIGHTS / "manifest.json").exists() else "observed"
-    env = FrontierExplorationEnv(maps="train", predictor=lambda m: make_predictor(name, m))
-    cfg = policies.SACConfig()
+    name = "ensemble" if (PREDICTOR_WEIGHTS / "manifest.json").exists() else "observed"
+    env = FrontierExplorationEnv(maps="train", predictor=predictor_factory(name))
+    cfg = training.SACConfig()
     model = SAC("MultiInputPolicy", env, batch_size=cfg.batch_size, buffer_size=2000,
                 learning_starts=0, gradient_steps=cfg.gradient_steps, tau=cfg.tau,
                 learning_rate=cfg.learning_rate, seed=0, device="cpu",
-                policy_kwargs=dict(features_extractor_class=policies.MapEncoderExtractor,
+                policy_kwargs=dict(features_extractor_class=extractor.MapEncoderExtractor,
                                    share_features_extractor=False, net_arch=list(cfg.net_arch)))
     from stable_baselines3.common.logger import configure
     model.set_logger(configure(None, []))
@@ -69,14 +69,14 @@ def first_actions_identical(n: int = 200, learning_starts: int = 100) -> float:
     from stable_baselines3 import SAC
     from stable_baselines3.common.callbacks import BaseCallback
 
-    cfg = policies.SACConfig()
+    cfg = training.SACConfig()
     runs = []
     for _ in range(2):
         env = FrontierExplorationEnv(maps="train", predictor="observed")
         model = SAC("MultiInputPolicy", env, batch_size=cfg.batch_size, buffer_size=1000,
                     learning_starts=min(learning_starts, n // 2), gradient_steps=cfg.gradient_steps,
                     tau=cfg.tau, learning_rate=cfg.learning_rate, seed=0, device="cpu",
-                    policy_kwargs=dict(features_extractor_class=policies.MapEncoderExtractor,
+                    policy_kwargs=dict(features_extractor_class=extractor.MapEncoderExtractor,
                                        share_features_extractor=False, net_arch=list(cfg.net_arch)))
         seen = []
 

@@ -45,7 +45,8 @@ def run_held_out(quick: bool = False) -> dict:
     import pandas as pd
 
     from mapexrl.maps import building_of
-    from mapexrl.prediction.held_out import HELD_OUT_ROOT, test_buildings
+    from mapexrl.artifacts import HELD_OUT_ROOT
+    from mapexrl.prediction.held_out import test_buildings
     missing = [b for b in test_buildings() if not (HELD_OUT_ROOT / b / "manifest.json").exists()]
     if missing:
         print(f"(no held-out ensembles for {', '.join(missing)} in {HELD_OUT_ROOT}: skipped)")

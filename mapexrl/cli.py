@@ -12,15 +12,15 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
+from dataclasses import replace
 from pathlib import Path
 
-from . import maps
+from . import evaluation, maps, registry, tables, viz
 from .config import REPO_ROOT, resolve_data_dir
-
-
-def evaluation_seed() -> int:
-    from .evaluation import STARTS_SEED
-    return STARTS_SEED
+from .generator import generate_dataset
+from .sources import maps_for
+from .starts import STARTS_SEED
 
 
 def _cmd_maps(args) -> int:
@@ -28,7 +28,7 @@ def _cmd_maps(args) -> int:
     found = maps.available_maps(root)
     print(f"data folder: {root} ({len(found)} maps)")
     if not found:
-        print(maps._missing_maps_message(root), file=sys.stderr)
+        print(maps.missing_maps_message(root), file=sys.stderr)
         return 1
     split = {i: s for s in ("train", "test") for i in maps.split_ids(s)}
     for map_id in found:
@@ -39,7 +39,6 @@ def _cmd_maps(args) -> int:
 
 
 def _cmd_draw(args) -> int:
-    from . import viz
     ms = maps.load_maps(args.maps if args.maps in ("train", "test", "all", "*") else
                         args.maps.split(","), args.data)
     out = viz.draw_maps(ms, args.out)
@@ -48,7 +47,6 @@ def _cmd_draw(args) -> int:
 
 
 def _cmd_generate(args) -> int:
-    from .generator import generate_dataset
     folders = generate_dataset(args.out, args.n, seed=args.seed)
     print(f"wrote {len(folders)} floor plans to {args.out}")
     return 0
@@ -56,7 +54,6 @@ def _cmd_generate(args) -> int:
 
 def _select_maps(spec: str, data_dir):
     """Split names ("train", "test", "all"), "*" (every map in the folder), or comma-separated ids."""
-    from .sources import maps_for
     if spec in ("train", "test", "all"):
         ms = maps_for(spec, data_dir)
         return ms.maps, ms.kth
@@ -66,24 +63,15 @@ def _select_maps(spec: str, data_dir):
 
 
 def _cmd_evaluate(args) -> int:
-    import time as _time
-
-    from . import evaluation, tables
-    from .planners import PLANNERS
-    from .predictors import PREDICTORS
-
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    unknown = [m for m in methods if m not in PLANNERS and ":" not in m]
-    if unknown:
-        raise ValueError(f"unknown method(s) {', '.join(unknown)}; known: {', '.join(sorted(PLANNERS))}")
-    if args.predictor not in PREDICTORS and not args.predictor.startswith("ensemble:"):
-        raise ValueError(f"unknown predictor {args.predictor!r}; known: {', '.join(sorted(PREDICTORS))}")
+    for m in methods:
+        registry.check_method(m)
+    registry.parse_predictor(args.predictor)
     if args.policy_dir and not args.out:
         # episode files are keyed by method, map and start: other policies in the default folder
         # would replace the committed episodes of the same methods
         raise ValueError("--policy-dir needs --out (a folder of its own for these episodes)")
-    from .planners import missing_policy
-    absent = {m: missing_policy(m, args.policy_dir) for m in methods}
+    absent = {m: registry.missing_policy(m, args.policy_dir) for m in methods}
     absent = {m: p for m, p in absent.items() if p}
     if absent:
         raise ValueError("no trained policy: " + "; ".join(
@@ -96,9 +84,9 @@ def _cmd_evaluate(args) -> int:
                               code_version=evaluation.code_version(), kth=kth,
                               policy_dir=str(args.policy_dir) if args.policy_dir else None)
     episodes = evaluation.episodes_for(methods, starts, seed=args.seed)
-    t = _time.perf_counter()
+    t = time.perf_counter()
     df = evaluation.evaluate(episodes, spec, n_jobs=args.jobs, backend=args.backend)
-    wall = _time.perf_counter() - t
+    wall = time.perf_counter() - t
     df = df[df["method"].isin(methods) & df["map"].isin([m.map_id for m in ms])]
     title = (f"{len(df)} episodes, predictor '{args.predictor}', "
              f"{'KTH maps' if kth else 'GENERATED maps (no KTH data)'}")
@@ -112,10 +100,7 @@ def _cmd_evaluate(args) -> int:
 
 
 def _cmd_train(args) -> int:
-    import time as _time
-    from dataclasses import replace
-
-    from . import policies
+    from .rl import training  # torch and SB3: only for this command
     algo = "ppo" if args.variant == "motion_primitive" else "sac"
     extra = {k: v for k, v in (("threads", args.threads), ("reward_scale", args.reward_scale),
                                  ("generated_maps", args.generated_maps)) if v is not None}
@@ -124,14 +109,14 @@ def _cmd_train(args) -> int:
     if algo == "sac" and not args.out and {"reward_scale", "generated_maps"} & set(extra):
         raise ValueError("an experiment (--reward-scale, --generated-maps) needs --out: the "
                          "default folder holds the paper-profile policy")
-    cfg = replace(policies.PROFILES[algo][args.profile], seed=args.seed, **extra)
+    cfg = replace(training.PROFILES[algo][args.profile], seed=args.seed, **extra)
     out = Path(args.out) if args.out else None
-    t = _time.perf_counter()
+    t = time.perf_counter()
     if algo == "sac":
-        path = policies.train_sac(out, variant=args.variant, cfg=cfg, data_dir=args.data)
+        path = training.train_sac(out, variant=args.variant, cfg=cfg, data_dir=args.data)
     else:
-        path = policies.train_ppo(out, cfg=cfg, data_dir=args.data)
-    print(f"{args.variant}: {path} ({_time.perf_counter() - t:.1f} s in this run)")
+        path = training.train_ppo(out, cfg=cfg, data_dir=args.data)
+    print(f"{args.variant}: {path} ({time.perf_counter() - t:.1f} s in this run)")
     return 0
 
 
@@ -166,7 +151,7 @@ def main(argv=None) -> int:
                    help="predictor used by the planners and for the IoU (observed, test_double, ...)")
     p.add_argument("--starts", type=int, default=15,
                    help="starts per map (the fixed file where it lists the map, else drawn)")
-    p.add_argument("--seed", type=int, default=evaluation_seed(),
+    p.add_argument("--seed", type=int, default=STARTS_SEED,
                    help="seed of drawn starts and of the episodes")
     p.add_argument("--out", help="output folder (default results/evaluation/<predictor>)")
     p.add_argument("--policy-dir", help="folder of trained policies (<dir>/<variant>/policy.pt) to "

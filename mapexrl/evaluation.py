@@ -14,59 +14,28 @@ from __future__ import annotations
 
 import functools
 import json
-import os
 import re
-import subprocess
-import tempfile
 import time
 from dataclasses import asdict, dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Iterable, Sequence
 
 import numpy as np
 
-from .config import POLICY_FILE, REPO_ROOT, Config
-from .maps import Map, load_map, sample_starts
+from . import registry
+from .artifacts import atomic_write, atomic_write_text, code_version
+from .config import REPO_ROOT, Config
+from .maps import Map, load_map
+from .planners import run_episode
+from .simulator import Simulator
+from .sources import generated_maps
+from .starts import (STARTS_PER_MAP, STARTS_SEED, STARTS_VERSION, draw_eval_starts,
+                     load_eval_starts, starts_file)
 
-STARTS_VERSION = 1
-STARTS_SEED = 20250301
-STARTS_PER_MAP = 15
-
-
-# --- start positions ------------------------------------------------------------------------
-def starts_file(version: int = STARTS_VERSION) -> Path:
-    return Path(str(resources.files("mapexrl.data").joinpath(f"eval_starts_v{version}.json")))
-
-
-def draw_eval_starts(maps_: Sequence[Map], n: int = STARTS_PER_MAP, seed: int = STARTS_SEED,
-                     cfg: Config = Config()) -> dict:
-    """Draw ``n`` starts per map; the map's position in the list does not matter (the seed is
-    combined with the map id)."""
-    out = {}
-    for m in maps_:
-        sub = int.from_bytes(m.map_id.encode()[:8].ljust(8, b"\0"), "little") % (2 ** 31)
-        out[m.map_id] = sample_starts(m, n, seed=seed + sub, cfg=cfg.starts).tolist()
-    return out
-
-
-def load_eval_starts(maps_: Sequence[Map], n: int = STARTS_PER_MAP, seed: int = STARTS_SEED,
-                     version: int = STARTS_VERSION) -> dict[str, np.ndarray]:
-    """Starts for each map: the versioned file where it lists the map, drawn otherwise (e.g.
-    generated stand-ins or a user's own maps, with ``seed``)."""
-    path = starts_file(version)
-    stored = json.loads(path.read_text())["maps"] if path.exists() else {}
-    out = {}
-    missing = [m for m in maps_ if m.map_id not in stored]
-    drawn = draw_eval_starts(missing, n, seed) if missing else {}
-    for m in maps_:
-        cells = np.asarray(stored.get(m.map_id, drawn.get(m.map_id)), dtype=np.int64)[:n]
-        bad = [tuple(c) for c in cells if m.ground_truth[c[0], c[1]] or not m.rooms[c[0], c[1]]]
-        if bad:
-            raise ValueError(f"{path}: starts {bad[:3]} of map {m.map_id} are not free room cells; "
-                             f"the map differs from the one the starts were drawn on")
-        out[m.map_id] = cells
-    return out
+__all__ = ["Episode", "RunSpec", "code_version", "draw_eval_starts", "episodes_for", "evaluate",
+           "finished", "load_episode", "load_eval_starts", "load_rows", "row_key", "run_job",
+           "stale", "starts_file", "weights_tags", "STARTS_PER_MAP", "STARTS_SEED",
+           "STARTS_VERSION"]
 
 
 # --- episodes -------------------------------------------------------------------------------
@@ -101,35 +70,9 @@ def episodes_for(methods: Sequence[str], starts: dict[str, np.ndarray], seed: in
     return out
 
 
-def code_version() -> str:
-    """``git describe`` of the repository (with ``-dirty``), or the package version."""
-    try:
-        res = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=REPO_ROOT,
-                             capture_output=True, text=True, timeout=10)
-        if res.returncode == 0 and res.stdout.strip():
-            return res.stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        pass
-    from . import __version__
-    return __version__
-
-
-def _atomic_write(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name, suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
 @functools.lru_cache(maxsize=32)
 def _map(map_id: str, data_dir: str | None) -> Map:
     if map_id.startswith("gen_"):
-        from .sources import generated_maps
         for m in generated_maps("all"):
             if m.map_id == map_id:
                 return m
@@ -151,58 +94,19 @@ class RunSpec:
     """Folder of trained policies (``<dir>/<variant>/policy.pt``); None: the committed weights."""
 
 
-@functools.lru_cache(maxsize=64)
-def _file_sha(path: str, mtime_ns: int, size: int) -> str:
-    import hashlib
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:12]
-
-
-def _sha(paths: Sequence[Path]) -> str:
-    """Short content hash of some files ("" when none exists)."""
-    parts = [_file_sha(str(p), p.stat().st_mtime_ns, p.stat().st_size) for p in paths if p.is_file()]
-    if not parts:
-        return ""
-    if len(parts) == 1:
-        return parts[0]
-    import hashlib
-    return hashlib.sha256("".join(parts).encode()).hexdigest()[:12]
-
-
-def weights_tags(method: str, spec: "RunSpec", map_id: str | None = None) -> dict:
-    """Content hashes of the weights an episode depends on: the trained policy (for MapExRL,
-    No-Pred, Motion Primitive) and the ensemble (for an ``ensemble`` predictor). Stored in each
-    row; a finished episode whose weights changed since is run again."""
-    from .planners import TRAINED
-    tags = {"policy_sha": "", "predictor_sha": ""}
-    if method in TRAINED:
-        root = Path(spec.policy_dir) if spec.policy_dir else REPO_ROOT / "weights" / "policies"
-        tags["policy_sha"] = _sha([root / method / POLICY_FILE])
-    if spec.predictor == "ensemble_held_out":  # one ensemble per building: the map's
-        from .maps import building_of
-        from .prediction.held_out import HELD_OUT_ROOT
-        folders = [HELD_OUT_ROOT / str(building_of(map_id) if map_id else None)]
-    elif spec.predictor.startswith("ensemble"):
-        folders = [Path(spec.predictor.partition(":")[2] or REPO_ROOT / "weights" / "predictor")]
-    else:
-        folders = []
-    if folders:
-        tags["predictor_sha"] = _sha([f for folder in folders for f in
-                                      [folder / "manifest.json", *sorted(folder.glob("member_*/weights.pt"))]])
-    return tags
+def weights_tags(method: str, spec: RunSpec, map_id: str | None = None) -> dict:
+    """:func:`mapexrl.registry.weights_tags` of an episode of this run."""
+    return registry.weights_tags(method, spec.predictor, spec.policy_dir, map_id)
 
 
 def run_job(ep: Episode, spec: RunSpec, cfg: Config = Config()) -> dict:
     """Run one episode in this process and write its files; returns the row."""
-    from .planners import TRAINED, make_planner, run_episode
-    from .predictors import make_predictor
-    from .simulator import Simulator
-
-    if spec.predictor.startswith("ensemble") or ep.method in TRAINED:
-        import torch
+    if registry.uses_torch(ep.method, spec.predictor):
+        import torch  # heavy: only in workers that run a network
         torch.set_num_threads(spec.torch_threads)
     m = _map(ep.map_id, spec.data_dir)
-    sim = Simulator(m, make_predictor(spec.predictor, m), cfg)
-    planner = make_planner(ep.method, spec.policy_dir)
+    sim = Simulator(m, registry.make_predictor(spec.predictor, m), cfg)
+    planner = registry.make_planner(ep.method, spec.policy_dir)
     t = time.perf_counter()
     summary = run_episode(sim, planner, ep.start, seed=ep.seed)
     row = {"method": ep.method, "predictor": spec.predictor, "map": ep.map_id,
@@ -214,16 +118,15 @@ def run_job(ep: Episode, spec: RunSpec, cfg: Config = Config()) -> dict:
            **weights_tags(ep.method, spec, ep.map_id)}
     folder = Path(spec.out_dir) / "episodes"
     log = sim.log
-    _atomic_write(folder / f"{ep.key}.npz", lambda tmp: np.savez_compressed(
+    atomic_write(folder / f"{ep.key}.npz", lambda tmp: np.savez_compressed(
         open(tmp, "wb"), trajectory=np.asarray(log.trajectory, np.int16).reshape(-1, 2),
         iou_curve=np.asarray(log.iou_curve, np.float64).reshape(-1, 3),
         goals=np.asarray(log.goals, np.int32).reshape(-1, 3)))
-    _atomic_write(folder / f"{ep.key}.json",
-                  lambda tmp: Path(tmp).write_text(json.dumps(row, indent=1)))
+    atomic_write_text(folder / f"{ep.key}.json", json.dumps(row, indent=1))
     return row
 
 
-def stale(out_dir: str | Path, episodes: Iterable[Episode], spec: "RunSpec") -> list[str]:
+def stale(out_dir: str | Path, episodes: Iterable[Episode], spec: RunSpec) -> list[str]:
     """Keys of finished episodes whose recorded weights differ from the current ones (rows
     written before the tags existed carry none and count as current)."""
     folder = Path(out_dir) / "episodes"
@@ -288,9 +191,9 @@ def evaluate(episodes: Iterable[Episode], spec: RunSpec, cfg: Config = Config(),
     for key in ("out_dir", "data_dir", "policy_dir"):  # paths inside the repository are recorded relative to it
         if run[key] and Path(run[key]).resolve().is_relative_to(REPO_ROOT):
             run[key] = str(Path(run[key]).resolve().relative_to(REPO_ROOT))
-    _atomic_write(out / "config.json", lambda tmp: Path(tmp).write_text(json.dumps(
+    atomic_write_text(out / "config.json", json.dumps(
         {"config": cfg.to_dict(), "run": run, "n_episodes_requested": len(done) + len(todo)},
-        indent=1)))
+        indent=1))
     if todo:
         if backend == "ray":
             try:
@@ -309,5 +212,5 @@ def evaluate(episodes: Iterable[Episode], spec: RunSpec, cfg: Config = Config(),
     df = load_rows(out)
     if len(df):
         df = df.sort_values(["method", "map", "start_index"]).reset_index(drop=True)
-        _atomic_write(out / "episodes.csv", lambda tmp: df.to_csv(tmp, index=False))
+        atomic_write(out / "episodes.csv", lambda tmp: df.to_csv(tmp, index=False))
     return df

@@ -48,7 +48,8 @@ def beam_steps(n_beams: int, range_cells: float) -> np.ndarray:
 
 
 @nb.njit(cache=True, inline="always")
-def _beam_offset(i, d):
+def beam_offset(i, d):
+    """Offset (cells) of the ``i``-th cell along a beam of per-cell step ``d`` (rounded)."""
     return int(math.floor(i * d + 0.5))
 
 
@@ -78,8 +79,8 @@ def _scan(walls, observed, stamp, stamp_id, r0, c0, dr, dc, steps, free_out, hit
         pr = r0
         pc = c0
         for i in range(1, steps[k] + 1):
-            r = r0 + _beam_offset(i, sr)
-            c = c0 + _beam_offset(i, sc)
+            r = r0 + beam_offset(i, sr)
+            c = c0 + beam_offset(i, sc)
             if r < 0 or r >= H or c < 0 or c >= W:
                 break
             if r != pr and c != pc and walls[pr, c] and walls[r, pc]:

@@ -186,7 +186,7 @@ def map_from_raw(map_id: str, occ: np.ndarray, valid: np.ndarray, grid: GridConf
                resolution_m=grid.resolution_m, source=source)
 
 
-def _missing_maps_message(root: Path, map_id: str | None = None) -> str:
+def missing_maps_message(root: Path, map_id: str | None = None) -> str:
     what = f"map {map_id!r} not found" if map_id else "no maps found"
     return (f"{what} in {root}. Point the project at a folder of maps in MapEx format "
             f"(one sub-folder per map holding occ_map.npy and valid_space.npy), e.g. the "
@@ -204,7 +204,7 @@ def load_map(map_id_or_path: str | os.PathLike, data_dir: str | os.PathLike | No
         root = resolve_data_dir(data_dir)
         folder = root / str(map_id_or_path)
         if not folder.is_dir():
-            raise MapsNotFoundError(_missing_maps_message(root, str(map_id_or_path)))
+            raise MapsNotFoundError(missing_maps_message(root, str(map_id_or_path)))
     occ = _read_array(folder / "occ_map.npy")
     valid = _read_array(folder / "valid_space.npy")
     return map_from_raw(folder.name, occ, valid, grid, source=str(folder))
@@ -217,7 +217,7 @@ def load_maps(maps: str | list[str] = "all", data_dir: str | os.PathLike | None 
     if maps == "*":
         ids = available_maps(root)
         if not ids:
-            raise MapsNotFoundError(_missing_maps_message(root))
+            raise MapsNotFoundError(missing_maps_message(root))
     elif isinstance(maps, str):
         ids = split_ids(maps)
     else:

@@ -11,6 +11,10 @@
 * **Frontier vector** (5 N + 1 floats): per slot i = 0..N-1 the centre relative to the robot
   (row, col) / 800 cells, the utility score, the prediction score, the path length / the budget
   in metres (B x 0.6 m, clipped to 1); then the remaining budget B_r / B. Padded slots are zeros.
+
+:func:`policy_observation` (frontier policies) and :func:`motion_observation` (the motion
+primitive) are the one place each observation is assembled: the Gymnasium environments of
+:mod:`mapexrl.envs` and the trained agents of :mod:`mapexrl.rl.agents` both call them.
 """
 from __future__ import annotations
 
@@ -18,6 +22,7 @@ import numba as nb
 import numpy as np
 
 from .config import Config
+from .scoring import TopN, select_top_n
 
 IMAGE_SIZE = 128
 RESIZE = 256
@@ -60,10 +65,13 @@ def robot_image(grid: np.ndarray, pose) -> np.ndarray:
     return out[None]
 
 
-def frontier_vector(decision, cfg: Config = Config(), use_prediction: bool = True) -> np.ndarray:
-    """float32 [5 N + 1] frontier features of a decision's top-N slots (module docstring)."""
+def frontier_vector(decision, cfg: Config = Config(), use_prediction: bool = True,
+                    slots: TopN | None = None) -> np.ndarray:
+    """float32 [5 N + 1] frontier features of a decision's top-N slots (module docstring);
+    ``slots``: the decision's :func:`decision_slots`, when already known."""
     n = cfg.scoring.top_n
-    slots = decision_slots(decision, cfg, use_prediction)
+    if slots is None:
+        slots = decision_slots(decision, cfg, use_prediction)
     feats = np.zeros((n, 5), dtype=np.float32)
     budget_m = cfg.episode.budget_steps * cfg.planning.cells_per_step * decision.resolution_m
     half = cfg.scoring.crop_half_cells
@@ -82,7 +90,39 @@ def decision_slots(decision, cfg: Config = Config(), use_prediction: bool = True
     """The N slots: by prediction score, or (No-Pred) by utility score."""
     if use_prediction:
         return decision.top_n
-    from .scoring import select_top_n
     return select_top_n(decision.utility, decision.utility, decision.centres,
                         decision.euclidean_m, decision.candidate & decision.in_crop,
                         decision.resolution_m, cfg.scoring)
+
+
+def policy_observation(decision, cfg: Config = Config(), use_prediction: bool = True
+                       ) -> tuple[dict, TopN]:
+    """The frontier policy's observation of a decision, ``{"map": uint8 [1, 128, 128],
+    "frontiers": float32 [5 N + 1]}``, and the N slots an action indexes (:func:`slot_frontier`).
+    ``use_prediction=False`` is No-Pred's: the observed map, slots by utility score, prediction
+    scores zeroed."""
+    slots = decision_slots(decision, cfg, use_prediction)
+    grid = decision.mean if use_prediction else decision.observed
+    return ({"map": robot_image(grid, decision.pose),
+             "frontiers": frontier_vector(decision, cfg, use_prediction, slots)}, slots)
+
+
+def terminal_observation(grid: np.ndarray, pose, remaining_budget: int, cfg: Config = Config()) -> dict:
+    """The frontier observation once the episode has ended: the map image, no slot, B_r / B."""
+    vec = np.zeros(5 * cfg.scoring.top_n + 1, np.float32)
+    vec[-1] = remaining_budget / cfg.episode.budget_steps
+    return {"map": robot_image(grid, pose), "frontiers": vec}
+
+
+def slot_frontier(action, slots: TopN) -> int:
+    """The frontier (index into the decision's frontiers) an action picks: the argmax of the
+    action over the valid slots."""
+    action = np.asarray(action, dtype=np.float64).reshape(-1)
+    return int(slots.index[int(np.argmax(np.where(slots.valid, action, -np.inf)))])
+
+
+def motion_observation(observed: np.ndarray, pose, remaining_budget: int, cfg: Config = Config()) -> dict:
+    """The motion-primitive policy's observation: ``{"map": the robot-centred observed map,
+    "budget": float32 [B_r / B]}``."""
+    return {"map": robot_image(observed, pose),
+            "budget": np.float32([remaining_budget / cfg.episode.budget_steps])}

@@ -22,6 +22,7 @@ from pathlib import Path
 
 from .config import REPO_ROOT, resolve_data_dir
 from .maps import available_maps, split_ids
+from .registry import missing_policy
 
 
 @dataclass(frozen=True)
@@ -113,7 +114,6 @@ class ProfileSetup:
 def profile_setup(profile: str, methods: str = "") -> ProfileSetup:
     """Weights, predictor and policies of a profile, and which of ``methods`` (comma-separated)
     can run; prints a warning naming each method left out for want of a trained policy."""
-    from .planners import missing_policy
     quick = profile == "quick"
     weights = REPO_ROOT / _profile_paths(["{weights}"], profile)[0]
     predictor = f"ensemble:{weights / 'predictor'}" if quick else "ensemble"

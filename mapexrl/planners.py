@@ -1,18 +1,26 @@
-"""Frontier planners behind one interface (the RL policies implement it too).
+"""Frontier planners behind one interface (the RL policies of :mod:`mapexrl.rl.agents` implement
+it too), and the rule planners.
 
 A planner looks at a :class:`~mapexrl.simulator.Decision` and returns the index of the frontier
-to visit. :func:`run_episode` is the one loop every method shares.
+to visit. :func:`run_episode` is the one loop every method shares. A planner of your own is a
+:class:`Planner` subclass: pass it to ``evaluate --methods package.module:ClassName``, or add it
+to :data:`RULES` to give it a name (:mod:`mapexrl.registry` builds every method by name).
+
+| name | rule |
+|---|---|
+| ``nearest`` | the candidate nearest to the robot (Euclidean) |
+| ``random`` | a uniform one of MapExRL's N slots (top-N by prediction score) |
+| ``mapex`` | the candidate with the best MapEx score (variance seen / Euclidean distance) |
+| ``utility_greedy`` | the candidate with the best utility score (No-Pred's slot 0) |
+| ``prediction_greedy`` | the candidate with the best prediction score (MapExRL's slot 0) |
+| ``random_utility_top_n`` | a uniform one of No-Pred's N slots (top-N by utility score) |
 """
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import Callable
-
-from pathlib import Path
-
 import numpy as np
 
-from .config import POLICY_FILE
+from .observation import decision_slots
 from .simulator import Decision, Simulator
 
 
@@ -70,6 +78,39 @@ class MapExPlanner(Planner):
         return int(np.argmax(decision.mapex_score))
 
 
+class UtilityGreedy(Planner):
+    """The candidate with the highest utility score (unknown cells seen on the observed map per
+    metre of A* path): slot 0 of No-Pred's slot set, without learning."""
+
+    name = "utility_greedy"
+
+    def choose(self, decision: Decision) -> int:
+        return int(np.argmax(np.where(decision.candidate, decision.utility, -np.inf)))
+
+
+class PredictionGreedy(Planner):
+    """The candidate with the highest prediction score (variance seen on the predicted map per
+    metre of A* path): slot 0 of MapExRL's slot set, without learning."""
+
+    name = "prediction_greedy"
+    uses_prediction = True
+
+    def choose(self, decision: Decision) -> int:
+        return int(np.argmax(np.where(decision.candidate, decision.prediction, -np.inf)))
+
+
+class RandomUtilityTopN(RandomFrontier):
+    """A uniformly random one of No-Pred's N slots (top-N by utility score; seeded per
+    episode): the counterpart of ``random``, which draws from MapExRL's slots."""
+
+    name = "random_utility_top_n"
+
+    def choose(self, decision: Decision) -> int:
+        slots = decision_slots(decision, use_prediction=False)
+        idx = slots.index[slots.valid]
+        return int(idx[self.rng.integers(len(idx))])
+
+
 def run_episode(sim: Simulator, planner: Planner, start, seed: int | None = None,
                 on_decision=None) -> dict:
     """Run one episode from ``start``; returns the simulator's summary.
@@ -92,62 +133,7 @@ def run_episode(sim: Simulator, planner: Planner, start, seed: int | None = None
     return sim.summary()
 
 
-#: planners by name; the trained policies register here too (mapexrl.policies)
-#: name -> zero-argument factory (a Planner class, or a lazy loader of a trained policy)
-PLANNERS: dict[str, Callable[[], Planner]] = {
-    NearestFrontier.name: NearestFrontier,
-    RandomFrontier.name: RandomFrontier,
-    MapExPlanner.name: MapExPlanner,
-}
-
-
-def _policy(cls_name: str, variant: str):
-    """Lazy factory of a trained policy (importing SB3/torch only when asked for); with
-    ``policy_dir`` it loads ``<policy_dir>/<variant>/policy.pt`` instead of the committed one."""
-    def make(policy_dir=None):
-        from . import policies
-        path = Path(policy_dir) / variant / POLICY_FILE if policy_dir else None
-        return getattr(policies, cls_name)(path)
-    make.__name__ = cls_name
-    return make
-
-
-#: trained policies, loaded from their committed weights (mapexrl.policies)
-TRAINED = ("mapexrl", "no_pred", "motion_primitive")
-PLANNERS.update({"mapexrl": _policy("SACFrontierPlanner", "mapexrl"),
-                 "no_pred": _policy("NoPredPlanner", "no_pred"),
-                 "motion_primitive": _policy("MotionPrimitivePolicy", "motion_primitive")})
-
-
-def missing_policy(name: str, policy_dir=None) -> Path | None:
-    """For a trained method whose weights file is absent, that file's path; None otherwise."""
-    if name not in TRAINED:
-        return None
-    from .config import REPO_ROOT
-    root = Path(policy_dir) if policy_dir else REPO_ROOT / "weights" / "policies"
-    path = root / name / POLICY_FILE
-    return None if path.exists() else path
-
-
-def make_planner(name: str, policy_dir=None) -> Planner:
-    """The planner registered as ``name``, or ``"package.module:ClassName"`` for a planner of
-    your own (a :class:`Planner` subclass constructible without arguments). ``policy_dir``: a
-    folder of trained policies (``<dir>/<variant>/policy.pt``) to use instead of the committed
-    weights (e.g. those of the quick profile)."""
-    if ":" in name:
-        import importlib
-        module, _, attr = name.partition(":")
-        try:
-            cls = getattr(importlib.import_module(module), attr)
-        except (ImportError, AttributeError) as exc:
-            raise ValueError(f"cannot load planner {name!r}: {exc}") from None
-        if not (isinstance(cls, type) and issubclass(cls, Planner)):
-            raise ValueError(f"{name!r} is not a mapexrl.planners.Planner subclass")
-        return cls()
-    if name in TRAINED and policy_dir is not None:
-        return PLANNERS[name](policy_dir)
-    try:
-        return PLANNERS[name]()
-    except KeyError:
-        raise ValueError(f"unknown method {name!r}; known: {', '.join(sorted(PLANNERS))} "
-                         f"(or package.module:ClassName)") from None
+#: the rule planners by name (constructible without arguments)
+RULES: dict[str, type[Planner]] = {cls.name: cls for cls in (
+    NearestFrontier, RandomFrontier, MapExPlanner, UtilityGreedy, PredictionGreedy,
+    RandomUtilityTopN)}

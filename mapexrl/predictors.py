@@ -3,13 +3,15 @@
 A predictor maps the observed map (float32, free 0 / unknown 0.5 / occupied 1) to a per-cell
 occupancy probability ``mean`` and an uncertainty ``variance`` on the same grid, both float32.
 Known cells are copied through: their mean is the observed occupancy (0 or 1) and their
-variance 0. The learned ensemble (issue 4) implements the same interface.
+variance 0. The learned ensemble (:class:`mapexrl.prediction.ensemble.EnsemblePredictor`)
+implements the same interface; :mod:`mapexrl.registry` builds every predictor by name.
 """
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 
 import numpy as np
+from scipy import ndimage
 
 from .grid import OCCUPIED, UNKNOWN
 
@@ -84,62 +86,8 @@ def fixed_test_double(m, seed: int = 0, max_variance: float = 0.25) -> FixedPred
     """A deterministic, informative test double for a map: predicts no walls (mean 0) and a
     smooth seeded variance field over the building (up to ``max_variance``), so that
     uncertainty-driven planners have something to follow while only our own code is timed."""
-    from scipy import ndimage
-
     rng = np.random.default_rng(seed)
     noise = ndimage.gaussian_filter(rng.random(m.shape), sigma=30)
     noise = (noise - noise.min()) / max(np.ptp(noise), 1e-12)
     var = (noise * max_variance * m.building_mask).astype(np.float32)
     return FixedPredictor(np.zeros(m.shape, np.float32), var)
-
-
-_ENSEMBLES: dict = {}
-
-
-def ensemble(weights_dir=None) -> Predictor:
-    """The learned ensemble from ``weights_dir`` (default: the committed ``weights/predictor``),
-    loaded once per process and shared by every map."""
-    from .prediction.ensemble import DEFAULT_WEIGHTS, EnsemblePredictor
-    key = str(weights_dir or DEFAULT_WEIGHTS)
-    if key not in _ENSEMBLES:
-        _ENSEMBLES[key] = EnsemblePredictor(key)
-    return _ENSEMBLES[key]
-
-
-def held_out_ensemble(m) -> Predictor:
-    """For map ``m``, the ensemble trained without any floor of its building (the leakage check
-    of ``python -m mapexrl.prediction.held_out``); a clear error when it has not been trained."""
-    from .maps import building_of
-    from .prediction.held_out import HELD_OUT_ROOT
-    building = building_of(m.map_id)
-    if building is None:
-        raise ValueError(f"map {m.map_id} is not a KTH map of a known building: it has no "
-                         f"building-held-out ensemble (use the predictor 'ensemble')")
-    folder = HELD_OUT_ROOT / building
-    if not (folder / "manifest.json").exists():
-        raise FileNotFoundError(
-            f"{folder}: no building-held-out ensemble for map {m.map_id}; train it with "
-            f"python -m mapexrl.prediction.held_out --building {building} --train")
-    return ensemble(folder)
-
-
-#: predictor factories by name: ``name -> (map -> Predictor)``. ``ensemble:DIR`` loads the
-#: ensemble of another weights folder (e.g. a building-held-out one).
-PREDICTORS = {
-    "observed": lambda m: ObservedOnlyPredictor(),
-    "test_double": lambda m: fixed_test_double(m),
-    "oracle": lambda m: FixedPredictor.oracle(m.ground_truth),
-    "ensemble": lambda m: ensemble(),
-    "ensemble_held_out": held_out_ensemble,
-}
-
-
-def make_predictor(name: str, m) -> Predictor:
-    """Build the predictor registered as ``name`` for map ``m``."""
-    if name.startswith("ensemble:"):
-        return ensemble(name.split(":", 1)[1])
-    try:
-        factory = PREDICTORS[name]
-    except KeyError:
-        raise ValueError(f"unknown predictor {name!r}; known: {', '.join(sorted(PREDICTORS))}") from None
-    return factory(m)

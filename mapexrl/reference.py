@@ -209,3 +209,24 @@ def visible_variance(mean, variance, centre, dr, dc, steps, stop_p=0.8):
                     break
                 prev = (r, c)
     return sum(float(variance[r, c]) for (r, c) in seen)
+
+
+def robot_image(grid, pose, crop=1600, resize=256, pad=0.5):
+    """Reference of :func:`mapexrl.observation.robot_image`, written the other way round: every
+    cell of the ``crop`` x ``crop`` window centred on the robot (``pad`` outside the map) sends
+    its value to the resized pixel its centre falls in (``floor((r + 0.5) / scale)``), each
+    pixel keeps the maximum, then a 2 x 2 max-pool and the uint8 scale."""
+    grid = np.asarray(grid, dtype=np.float32)
+    H, W = grid.shape
+    r0, c0 = int(pose[0]), int(pose[1])
+    rows = np.arange(r0 - crop // 2, r0 - crop // 2 + crop)
+    cols = np.arange(c0 - crop // 2, c0 - crop // 2 + crop)
+    window = np.full((crop, crop), pad, dtype=np.float32)
+    ri, ci = (rows >= 0) & (rows < H), (cols >= 0) & (cols < W)
+    window[np.ix_(ri, ci)] = grid[np.ix_(rows[ri], cols[ci])]
+    scale = crop / resize
+    pr = np.floor((np.arange(crop) + 0.5) / scale).astype(int)
+    big = np.zeros((resize, resize), dtype=np.float32)  # values are >= 0
+    np.maximum.at(big, (pr[:, None], pr[None, :]), window)
+    pooled = big.reshape(resize // 2, 2, resize // 2, 2).max(axis=(1, 3))
+    return (np.clip(pooled, 0, 1) * 255.0 + 0.5).astype(np.uint8)[None]

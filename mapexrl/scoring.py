@@ -33,7 +33,8 @@ import numpy as np
 
 from .config import ScoringConfig
 from .grid import OCCUPIED, UNKNOWN
-from .lidar import _beam_offset, beam_directions, beam_steps
+from .lidar import beam_directions, beam_steps
+from .lidar import beam_offset as _beam_offset  # renamed public in lidar; body unchanged
 
 
 @nb.njit(cache=True)

@@ -6,7 +6,9 @@ import sys
 from dataclasses import dataclass
 
 from .config import GridConfig
-from .maps import Map, available_maps, load_maps, map_from_raw, resolve_data_dir, split_ids
+from .generator import generate_floor_plan
+from .maps import (Map, MapsNotFoundError, available_maps, load_maps, map_from_raw,
+                   missing_maps_message, resolve_data_dir, split_ids)
 
 #: Seeds of the generated stand-ins for each split (disjoint, so no generated test plan is
 #: ever a training plan).
@@ -25,10 +27,14 @@ class MapSet:
     origin: str
 
 
+def generated_map(seed: int, grid: GridConfig = GridConfig()) -> Map:
+    """The generated floor plan of ``seed`` (default size) as a map."""
+    plan = generate_floor_plan(seed)
+    return map_from_raw(plan.map_id, plan.occ_map, plan.valid_space, grid)
+
+
 def generated_maps(split: str, grid: GridConfig = GridConfig()) -> list[Map]:
     """Generated stand-ins for a split (seeded, identical on every machine)."""
-    from .generator import generate_floor_plan
-
     if split == "all":
         return generated_maps("train", grid) + generated_maps("test", grid)
     out = []
@@ -50,8 +56,7 @@ def maps_for(split: str, data_dir: str | os.PathLike | None = None, allow_genera
         return MapSet(load_maps(ids, root, grid), kth=True, origin=str(root))
     if not allow_generated:
         missing = sorted(set(ids) - have)
-        from .maps import MapsNotFoundError, _missing_maps_message
-        raise MapsNotFoundError(_missing_maps_message(root, ", ".join(missing)))
+        raise MapsNotFoundError(missing_maps_message(root, ", ".join(missing)))
     if announce:
         bar = "!" * 78
         print(f"{bar}\n!! KTH maps not found in {root}\n!! Running on GENERATED floor plans "

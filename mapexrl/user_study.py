@@ -225,7 +225,7 @@ class StudySession:
 
     def save(self, folder: str | Path = SESSIONS_DIR) -> Path:
         """Write the finished session as JSON (atomically); returns its path."""
-        from .evaluation import _atomic_write
+        from .artifacts import atomic_write as _atomic_write
         if not self.done:
             raise RuntimeError("the session is not finished; play on or call give_up() first")
         folder = Path(folder)

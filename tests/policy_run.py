@@ -2,16 +2,18 @@
 import sys
 from dataclasses import replace
 
+from pathlib import Path
+
+from mapexrl.envs import FrontierExplorationEnv
 from mapexrl.generator import generate_floor_plan
 from mapexrl.maps import map_from_raw
-from mapexrl.policies import PROFILES, _train
+from mapexrl.registry import predictor_factory
+from mapexrl.rl.training import PROFILES, train
 
 if __name__ == "__main__":
     out, steps = sys.argv[1], int(sys.argv[2])
     plan = generate_floor_plan(7, height_m=13.0, width_m=40.0, exterior_doors=0)
     m = map_from_raw(plan.map_id, plan.occ_map, plan.valid_space)
     cfg = replace(PROFILES["sac"]["quick"], total_steps=steps, checkpoint_every=20, threads=1)
-    from mapexrl.envs import FrontierExplorationEnv
-    from mapexrl.predictors import make_predictor
-    _train("sac", lambda: FrontierExplorationEnv(maps=[m], predictor=lambda mm: make_predictor("observed", mm)),
-             cfg, __import__("pathlib").Path(out), "mapexrl", progress=False)
+    train("sac", lambda: FrontierExplorationEnv(maps=[m], predictor=predictor_factory("observed")),
+          cfg, Path(out), "mapexrl", progress=False)

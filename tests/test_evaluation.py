@@ -140,8 +140,8 @@ def test_episodes_rerun_when_their_weights_change(tmp_path, monkeypatch):
 
 def test_held_out_tags_follow_the_map_building(tmp_path, monkeypatch):
     """An episode with the held-out predictor depends on its own building's ensemble only."""
-    from mapexrl.prediction import held_out
-    monkeypatch.setattr(held_out, "HELD_OUT_ROOT", tmp_path)
+    from mapexrl import artifacts
+    monkeypatch.setattr(artifacts, "HELD_OUT_ROOT", tmp_path)
     for b in ("50052748", "50015847"):
         (tmp_path / b).mkdir()
         (tmp_path / b / "manifest.json").write_text(b)

@@ -112,7 +112,7 @@ def test_profile_setup_leaves_out_untrained_methods(capsys):
     paper = pipeline.profile_setup("paper", "mapex")
     assert paper.predictor == "ensemble" and paper.policy_dir is None and paper.sfx == ""
     assert paper.methods == ("mapex",) and paper.untrained == {}
-    from mapexrl.planners import missing_policy
+    from mapexrl.registry import missing_policy
     if missing_policy("no_pred"):
         s = pipeline.profile_setup("paper", "mapex,no_pred")
         assert s.methods == ("mapex",) and "no_pred" in s.untrained

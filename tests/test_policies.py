@@ -10,33 +10,36 @@ import numpy as np
 import pytest
 import torch
 
-from mapexrl import policies
+from stable_baselines3.common.callbacks import BaseCallback
+
 from mapexrl.envs import FrontierExplorationEnv, MotionPrimitiveEnv
 from mapexrl.maps import sample_starts
 from mapexrl.planners import run_episode
 from mapexrl.predictors import ObservedOnlyPredictor
+from mapexrl.registry import missing_policy
+from mapexrl.rl import agents, checkpoints, extractor, logs, training
 from mapexrl.simulator import Simulator
 
 REPO = Path(__file__).resolve().parents[1]
 
 
 def tiny_sac(small_map, out, steps=60, seed=0, variant="mapexrl"):
-    cfg = replace(policies.PROFILES["sac"]["quick"], total_steps=steps, learning_starts=20,
+    cfg = replace(training.PROFILES["sac"]["quick"], total_steps=steps, learning_starts=20,
                   checkpoint_every=20, seed=seed, threads=1)
     env = lambda: FrontierExplorationEnv(maps=[small_map], use_prediction=variant == "mapexrl")
-    return policies._train("sac", env, cfg, Path(out), variant, progress=False)
+    return training.train("sac", env, cfg, Path(out), variant, progress=False)
 
 
 def test_extractor_shapes(small_map):
     env = FrontierExplorationEnv(maps=[small_map])
-    ext = policies.MapEncoderExtractor(env.observation_space, channels=(16, 32, 32), map_features=256)
+    ext = extractor.MapEncoderExtractor(env.observation_space, channels=(16, 32, 32), map_features=256)
     assert ext.features_dim == 256 + 51
     obs, _ = env.reset(seed=0)
     batch = {"map": torch.as_tensor(obs["map"][None], dtype=torch.float32) / 255.0,
              "frontiers": torch.as_tensor(obs["frontiers"][None])}
     assert ext(batch).shape == (1, 307)
     menv = MotionPrimitiveEnv(maps=[small_map])
-    assert policies.MapEncoderExtractor(menv.observation_space).features_dim == 257
+    assert extractor.MapEncoderExtractor(menv.observation_space).features_dim == 257
 
 
 def test_tiny_sac_trains_saves_and_loads(small_map, tmp_path):
@@ -48,7 +51,7 @@ def test_tiny_sac_trains_saves_and_loads(small_map, tmp_path):
     from stable_baselines3 import SAC
     # the committed file is the policy alone, far smaller than the full model
     assert path.name == "policy.pt" and path.stat().st_size < 0.7 * (tmp_path / "model.zip").stat().st_size
-    full, b = SAC.load(tmp_path / "model.zip", device="cpu"), policies.load_policy(path, "sac")
+    full, b = SAC.load(tmp_path / "model.zip", device="cpu"), checkpoints.load_policy(path, "sac")
     # separate actor and critic encoders
     assert full.policy.actor.features_extractor is not full.policy.critic.features_extractor
     env = FrontierExplorationEnv(maps=[small_map])
@@ -61,7 +64,7 @@ def test_tiny_sac_trains_saves_and_loads(small_map, tmp_path):
         if term:
             break
     # as a planner in the simulator
-    planner = policies.SACFrontierPlanner(path)
+    planner = agents.SACFrontierPlanner(path)
     sim = Simulator(small_map, ObservedOnlyPredictor())
     s = run_episode(sim, planner, sample_starts(small_map, 1, seed=2)[0])
     assert s["steps"] > 0 and s["decisions"] > 0
@@ -71,16 +74,16 @@ def test_same_seed_same_first_actions(small_map, tmp_path):
     from stable_baselines3 import SAC
     actions = []
     for run in ("a", "b"):
-        cfg = replace(policies.PROFILES["sac"]["quick"], learning_starts=10, batch_size=8, seed=5,
+        cfg = replace(training.PROFILES["sac"]["quick"], learning_starts=10, batch_size=8, seed=5,
                       threads=1)
         env = FrontierExplorationEnv(maps=[small_map])
         model = SAC("MultiInputPolicy", env, learning_starts=cfg.learning_starts, batch_size=8,
                     buffer_size=300, seed=5, device="cpu",
-                    policy_kwargs=dict(features_extractor_class=policies.MapEncoderExtractor,
+                    policy_kwargs=dict(features_extractor_class=extractor.MapEncoderExtractor,
                                        share_features_extractor=False, net_arch=[32, 32]))
         seen = []
 
-        class Record(policies.BaseCallback):
+        class Record(BaseCallback):
             def _on_step(self):
                 seen.append(np.array(self.locals["actions"]).copy())
                 return True
@@ -118,17 +121,17 @@ def test_resume_after_kill_9(tmp_path):
     assert run["train_time_s"] > run["train_time_s_last_session"]
     # the resumed run appends to the episode log of the killed one (nothing lost)
     assert (out / "monitor.monitor.csv").read_text().startswith(episodes_before)
-    log = policies.training_log(out)
+    log = logs.training_log(out)
     assert len(list((out / "logs").glob("events.out.tfevents.*"))) == 2
     assert log.step.max() > step and (log.tag == "rollout/ep_rew_mean").any()
 
 
 def test_ppo_smoke(small_map, tmp_path):
-    cfg = replace(policies.PROFILES["ppo"]["quick"], total_steps=100, n_steps=50, batch_size=25,
+    cfg = replace(training.PROFILES["ppo"]["quick"], total_steps=100, n_steps=50, batch_size=25,
                   threads=1)
-    path = policies._train("ppo", lambda: MotionPrimitiveEnv(maps=[small_map]), cfg, tmp_path,
+    path = training.train("ppo", lambda: MotionPrimitiveEnv(maps=[small_map]), cfg, tmp_path,
                            "motion_primitive", progress=False)
-    planner = policies.MotionPrimitivePolicy(path)
+    planner = agents.MotionPrimitivePolicy(path)
     sim = Simulator(small_map, ObservedOnlyPredictor())
     from mapexrl.config import Config, EpisodeConfig
     sim = Simulator(small_map, ObservedOnlyPredictor(), Config(episode=EpisodeConfig(budget_steps=30)))
@@ -143,28 +146,27 @@ def test_ppo_smoke(small_map, tmp_path):
 
 def test_missing_policy_is_a_clear_error(tmp_path):
     with pytest.raises(FileNotFoundError, match="no trained policy"):
-        policies.SACFrontierPlanner(tmp_path / "nope.pt")
+        agents.SACFrontierPlanner(tmp_path / "nope.pt")
     bad = tmp_path / "policy.pt"
     bad.write_bytes(b"truncated")
     with pytest.raises(ValueError, match=r"policy\.pt: not a trained PPO policy"):
-        policies.MotionPrimitivePolicy(bad)
+        agents.MotionPrimitivePolicy(bad)
 
 
 def test_export_is_resumed_from_the_full_model(small_map, tmp_path):
     """Killed between the full model and the policy export: a rerun exports, does not retrain."""
     path = tiny_sac(small_map, tmp_path, steps=30)
-    before = policies.load_policy(path, "sac").state_dict()
+    before = checkpoints.load_policy(path, "sac").state_dict()
     path.unlink()
     mtime = (tmp_path / "model.zip").stat().st_mtime_ns
     assert tiny_sac(small_map, tmp_path, steps=30) == path
     assert (tmp_path / "model.zip").stat().st_mtime_ns == mtime  # not retrained
-    after = policies.load_policy(path, "sac").state_dict()
+    after = checkpoints.load_policy(path, "sac").state_dict()
     assert before.keys() == after.keys()
     assert all(torch.equal(before[k], after[k]) for k in before)
 
 
 def test_missing_policy_names_the_file(tmp_path):
-    from mapexrl.planners import missing_policy
     assert missing_policy("mapex", tmp_path) is None
     assert missing_policy("no_pred", tmp_path) == tmp_path / "no_pred" / "policy.pt"
     (tmp_path / "no_pred").mkdir()
@@ -197,10 +199,10 @@ def test_reward_scale_reaches_sac_not_the_episode_log(small_map, tmp_path):
     from stable_baselines3.common.buffers import ReplayBuffer  # noqa: F401 (pickled type)
     import pickle
     import pandas as pd
-    cfg = replace(policies.PROFILES["sac"]["quick"], total_steps=60, learning_starts=20,
+    cfg = replace(training.PROFILES["sac"]["quick"], total_steps=60, learning_starts=20,
                   checkpoint_every=60, seed=0, threads=1, reward_scale=0.5)
     env = lambda: FrontierExplorationEnv(maps=[small_map])
-    policies._train("sac", env, cfg, tmp_path, "mapexrl", progress=False)
+    training.train("sac", env, cfg, tmp_path, "mapexrl", progress=False)
     mon = pd.read_csv(tmp_path / "monitor.monitor.csv", skiprows=1)
     buf = pickle.loads((tmp_path / "checkpoint" / "replay_buffer.pkl").read_bytes())
     n = int(mon.l.sum())
@@ -211,12 +213,12 @@ def test_reward_scale_reaches_sac_not_the_episode_log(small_map, tmp_path):
 def test_generated_maps_join_the_training_maps():
     from mapexrl.envs.common import resolve_maps
     base = resolve_maps("train")
-    cfg = replace(policies.PROFILES["sac"]["paper"], generated_maps=2)
-    maps = policies.training_maps(cfg)
+    cfg = replace(training.PROFILES["sac"]["paper"], generated_maps=2)
+    maps = training.training_maps(cfg)
     assert len(maps) == len(base) + 2 and [m.map_id for m in maps[:len(base)]] == [m.map_id for m in base]
-    assert policies.training_maps(policies.PROFILES["sac"]["paper"]) == "train"
+    assert training.training_maps(training.PROFILES["sac"]["paper"]) == "train"
     with pytest.raises(ValueError, match="at most 24"):
-        policies.training_maps(replace(cfg, generated_maps=99))
+        training.training_maps(replace(cfg, generated_maps=99))
 
 
 def test_cli_train_experiment_options_are_checked(capsys):

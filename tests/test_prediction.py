@@ -156,12 +156,13 @@ def test_held_out_predictor_picks_the_building_ensemble(snapshots, tmp_path, mon
     """``ensemble_held_out`` gives each test map the ensemble that never saw its building."""
     from types import SimpleNamespace
 
-    from mapexrl.prediction import held_out
-    from mapexrl.predictors import make_predictor
     import shutil
+
+    from mapexrl import artifacts
+    from mapexrl.registry import make_predictor
     root = make_ensemble(snapshots, tmp_path / "e")
     shutil.copytree(root, tmp_path / "held" / "50052748")
-    monkeypatch.setattr(held_out, "HELD_OUT_ROOT", tmp_path / "held")
+    monkeypatch.setattr(artifacts, "HELD_OUT_ROOT", tmp_path / "held")
     p = make_predictor("ensemble_held_out", SimpleNamespace(map_id="50052750"))
     assert isinstance(p, EnsemblePredictor) and p.weights_dir == tmp_path / "held" / "50052748"
     with pytest.raises(FileNotFoundError, match="--building 50015847 --train"):

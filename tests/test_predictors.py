@@ -2,8 +2,9 @@ import numpy as np
 import pytest
 
 from mapexrl.grid import FREE, OCCUPIED, UNKNOWN
-from mapexrl.predictors import (PREDICTORS, FixedPredictor, ObservedOnlyPredictor, make_predictor,
-                                fixed_test_double)
+from mapexrl.artifacts import HELD_OUT_ROOT, PREDICTOR_WEIGHTS
+from mapexrl.predictors import FixedPredictor, ObservedOnlyPredictor, fixed_test_double
+from mapexrl.registry import PREDICTORS, make_predictor, parse_predictor
 from tests.conftest import random_observed, random_walls
 
 
@@ -17,12 +18,10 @@ class _Map:  # the few attributes the factories read
 @pytest.mark.parametrize("name", sorted(PREDICTORS))
 def test_interface_contract(name, rng):
     if name == "ensemble":
-        from mapexrl.prediction.ensemble import DEFAULT_WEIGHTS
-        if not (DEFAULT_WEIGHTS / "manifest.json").exists():
+        if not (PREDICTOR_WEIGHTS / "manifest.json").exists():
             pytest.skip("no committed ensemble weights (tests/test_prediction.py covers a tiny one)")
     m = _Map(random_walls(rng, (40, 50)))
     if name == "ensemble_held_out":  # one ensemble per building: a map of a held-out one
-        from mapexrl.prediction.held_out import HELD_OUT_ROOT
         if not (HELD_OUT_ROOT / "50052748" / "manifest.json").exists():
             pytest.skip("no committed held-out ensemble (tests/test_prediction.py covers one)")
         m.map_id = "50052750"

@@ -9,42 +9,19 @@ the observed map / A* path length; docs/deviations.md). These rules use each set
   counterpart of the Random row, which draws from MapExRL's slots;
 * ``PredictionGreedy``: the frontier with the highest prediction score (slot 0 of MapExRL's set).
 
+They are library rules now (``mapexrl.planners``; methods ``utility_greedy``,
+``random_utility_top_n``, ``prediction_greedy``); this spelling stays for the episodes of
+``results/diagnostics/``, which name them so.
+
     python -m mapexrl evaluate --maps test --predictor ensemble --out results/diagnostics/slot_rules \\
         --methods tools.diagnostic_planners:UtilityGreedy,tools.diagnostic_planners:RandomUtilityTopN,tools.diagnostic_planners:PredictionGreedy
 """
-import numpy as np
+from mapexrl.planners import PredictionGreedy, RandomUtilityTopN, UtilityGreedy
 
-from mapexrl.observation import decision_slots
-from mapexrl.planners import Planner, RandomFrontier
+__all__ = ["PredictionGreedy", "RandomUtilityTopN", "SHORT_NAMES", "UtilityGreedy"]
 
 
 #: ``--methods`` spelling of each rule -> the short name the diagnostics tables and figure use
 SHORT_NAMES = {f"tools.diagnostic_planners:{cls}": short for cls, short in (
     ("PredictionGreedy", "prediction_greedy"), ("RandomUtilityTopN", "random_utility"),
     ("UtilityGreedy", "utility_greedy"))}
-
-
-class UtilityGreedy(Planner):
-    name = "utility_greedy"
-
-    def choose(self, decision) -> int:
-        u = np.where(decision.candidate, decision.utility, -np.inf)
-        return int(np.argmax(u))
-
-
-class PredictionGreedy(Planner):
-    name = "prediction_greedy"
-    uses_prediction = True
-
-    def choose(self, decision) -> int:
-        p = np.where(decision.candidate, decision.prediction, -np.inf)
-        return int(np.argmax(p))
-
-
-class RandomUtilityTopN(RandomFrontier):
-    name = "random_utility_top_n"
-
-    def choose(self, decision) -> int:
-        slots = decision_slots(decision, use_prediction=False)
-        idx = slots.index[slots.valid]
-        return int(idx[self.rng.integers(len(idx))])

@@ -18,8 +18,7 @@ import numpy as np
 def main(argv=None) -> int:
     from mapexrl import evaluation
     from mapexrl.observation import decision_slots
-    from mapexrl.planners import make_planner
-    from mapexrl.predictors import make_predictor
+    from mapexrl.registry import make_planner, make_predictor
     from mapexrl.simulator import Simulator
     from mapexrl.sources import maps_for
 
@@ -35,11 +34,11 @@ def main(argv=None) -> int:
         import tempfile
         from pathlib import Path
 
-        from mapexrl import policies
-        cls = {"mapexrl": policies.SACFrontierPlanner, "no_pred": policies.NoPredPlanner}[args.method]
+        from mapexrl.rl import agents, checkpoints
+        cls = {"mapexrl": agents.SACFrontierPlanner, "no_pred": agents.NoPredPlanner}[args.method]
         path = Path(args.policy)
         if path.suffix == ".zip":  # a full SB3 model (a checkpoint): take its policy
-            path = policies.export_policy(path, Path(tempfile.mkdtemp()) / "policy.pt")
+            path = checkpoints.export_policy(path, Path(tempfile.mkdtemp()) / "policy.pt")
         planner = cls(path)
     else:
         planner = make_planner(args.method)

@@ -8,11 +8,14 @@ A diagnostic (results/diagnostics/README.md), not a table of the paper."""
 import json
 import numpy as np
 import pandas as pd
+from mapexrl.artifacts import POLICY_ROOT, policy_path
 from mapexrl.envs import FrontierExplorationEnv
-from mapexrl.policies import WEIGHTS_ROOT, load_policy, training_log
+from mapexrl.registry import predictor_factory
+from mapexrl.rl.checkpoints import load_policy
+from mapexrl.rl.logs import training_log
 
-pol = load_policy(WEIGHTS_ROOT / "mapexrl" / "policy.pt", "sac")
-env = FrontierExplorationEnv(maps="train", predictor="ensemble")
+pol = load_policy(policy_path("mapexrl"), "sac")
+env = FrontierExplorationEnv(maps="train", predictor=predictor_factory("ensemble"))
 obs, _ = env.reset(seed=123)
 F, rews, img = [], [], []
 for t in range(300):
@@ -28,7 +31,7 @@ out = {"decisions": len(F), "reward_per_decision": {"mean": float(np.mean(rews))
        "frontier_vector": {"min": F.min(0).round(3).tolist(), "max": F.max(0).round(3).tolist(),
                            "std": F.std(0).round(3).tolist()},
        "map_image_mean_uint8": float(np.mean(img))}
-log = training_log(WEIGHTS_ROOT / "mapexrl")
+log = training_log(POLICY_ROOT / "mapexrl")
 for tag in ("rollout/ep_rew_mean", "train/ent_coef", "train/critic_loss", "train/actor_loss"):
     g = log[log.tag == tag].set_index("step").value
     out[tag] = {str(int(s)): round(float(g[g.index <= s].iloc[-1]), 3) for s in (1500, 2500, 5000, 7500, 10000) if (g.index <= s).any()}

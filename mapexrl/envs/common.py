@@ -6,30 +6,31 @@ from typing import Callable, Sequence, Union
 import numpy as np
 
 from ..config import Config
-from ..maps import Map, start_candidates
+from ..maps import Map, load_map, start_candidates
 from ..predictors import ObservedOnlyPredictor, Predictor
+from ..registry import make_predictor
 from ..sources import maps_for
 
-#: a predictor, or a factory building one for a map (e.g. a test double from its ground truth)
-PredictorSpec = Union[Predictor, Callable[[Map], Predictor], None]
+#: a predictor, a factory building one for a map (e.g. a test double from its ground truth), or
+#: a predictor name of :mod:`mapexrl.registry` (``"ensemble"``, ``"observed"``, ...)
+PredictorSpec = Union[Predictor, Callable[[Map], Predictor], str, None]
 
 
 def resolve_maps(maps: Union[str, Sequence[Union[str, Map]]], data_dir=None) -> list[Map]:
     """A split name (KTH, or generated stand-ins when KTH is absent), or a list of ids / Maps."""
     if isinstance(maps, str):
         return maps_for(maps, data_dir).maps
-    from ..maps import load_map
     return [m if isinstance(m, Map) else load_map(m, data_dir) for m in maps]
 
 
-def make_predictor(spec: PredictorSpec, m: Map) -> Predictor:
+def build_predictor(spec: PredictorSpec, m: Map) -> Predictor:
+    """The predictor of a spec for map ``m``."""
     if spec is None:
         return ObservedOnlyPredictor()
     if isinstance(spec, Predictor):
         return spec
-    if isinstance(spec, str):  # a name of mapexrl.predictors.PREDICTORS, or "ensemble:DIR"
-        from ..predictors import make_predictor as by_name
-        return by_name(spec, m)
+    if isinstance(spec, str):
+        return make_predictor(spec, m)
     return spec(m)
 
 
@@ -53,10 +54,7 @@ def render_panels(observed: np.ndarray, mean: np.ndarray | None, trajectory, fro
                   resolution_m: float, title: str = "") -> np.ndarray:
     """RGB uint8 image: observed map (left) and predicted mean (right, when given), with the
     path (blue), the robot (red) and the frontier centres (orange dots)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # matplotlib only when rendering (mapexrl.viz picks Agg)
 
     from ..viz import draw_episode
 

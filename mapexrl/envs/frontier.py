@@ -9,9 +9,9 @@ from gymnasium import spaces
 
 from ..config import Config
 from ..maps import Map
-from ..observation import IMAGE_SIZE, decision_slots, frontier_vector, robot_image
+from ..observation import IMAGE_SIZE, policy_observation, slot_frontier, terminal_observation
 from ..simulator import Decision, Simulator
-from .common import (PredictorSpec, StartSampler, choose_map, make_predictor, render_panels,
+from .common import (PredictorSpec, StartSampler, build_predictor, choose_map, render_panels,
                      resolve_maps)
 
 
@@ -30,8 +30,8 @@ class FrontierExplorationEnv(gym.Env):
     Args:
         maps: a split name (``"train"`` by default; generated stand-ins without KTH data), or a
             list of map ids / :class:`Map` objects to draw episodes from.
-        predictor: a :class:`~mapexrl.predictors.Predictor`, a factory ``Map -> Predictor``, or
-            None for the observed-only predictor.
+        predictor: a :class:`~mapexrl.predictors.Predictor`, a factory ``Map -> Predictor``, a
+            predictor name of :mod:`mapexrl.registry`, or None for the observed-only predictor.
         use_prediction: False gives the No-Pred variant (observed map in the image, prediction
             scores zeroed, slots ranked by utility score).
         cfg: the configuration.
@@ -70,23 +70,18 @@ class FrontierExplorationEnv(gym.Env):
     def _simulator(self, m: Map) -> Simulator:
         sim = self._sims.get(m.map_id)
         if sim is None:
-            sim = Simulator(m, make_predictor(self.predictor_spec, m), self.cfg)
+            sim = Simulator(m, build_predictor(self.predictor_spec, m), self.cfg)
             self._sims[m.map_id] = sim
         return sim
 
     def _observe(self) -> dict:
-        d = self.decision
-        grid = d.mean if self.use_prediction else d.observed
-        self._slots = decision_slots(d, self.cfg, self.use_prediction)
-        return {"map": robot_image(grid, d.pose),
-                "frontiers": frontier_vector(d, self.cfg, self.use_prediction)}
+        obs, self._slots = policy_observation(self.decision, self.cfg, self.use_prediction)
+        return obs
 
     def _terminal_obs(self) -> dict:
         sim = self.sim
         grid = sim.predict()[0] if self.use_prediction else sim.observed
-        vec = np.zeros(self.observation_space["frontiers"].shape, np.float32)
-        vec[-1] = sim.remaining_budget / self.cfg.episode.budget_steps
-        return {"map": robot_image(grid, sim.pose), "frontiers": vec}
+        return terminal_observation(grid, sim.pose, sim.remaining_budget, self.cfg)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -117,10 +112,7 @@ class FrontierExplorationEnv(gym.Env):
     def step(self, action):
         if self.sim is None or self.decision is None:
             raise RuntimeError("call reset() before step(), and again after the episode ends")
-        action = np.asarray(action, dtype=np.float64).reshape(-1)
-        valid = self._slots.valid
-        slot = int(np.argmax(np.where(valid, action, -np.inf)))
-        self.sim.drive(self.decision, int(self._slots.index[slot]))
+        self.sim.drive(self.decision, slot_frontier(action, self._slots))
         self.decision = self.sim.decide()
         if self.decision is None:
             return self._terminal_obs(), float(self.sim.reward), True, False, self._info()

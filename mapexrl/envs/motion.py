@@ -9,21 +9,16 @@ from gymnasium import spaces
 
 from ..config import Config
 from ..maps import Map
-from ..observation import IMAGE_SIZE, robot_image
+from ..motion import CHECK_EVERY, MOVES, apply_move
+from ..observation import IMAGE_SIZE, motion_observation
 from ..simulator import Simulator
-from .common import (PredictorSpec, StartSampler, choose_map, make_predictor, render_panels,
+from .common import (PredictorSpec, StartSampler, build_predictor, choose_map, render_panels,
                      resolve_maps)
-
-#: 8 compass moves (drow, dcol) in cells: N, NE, E, SE, S, SW, W, NW. Straight moves are 6 cells
-#: (0.6 m); diagonal ones 4 + 4 cells (0.57 m), the grid move closest to 0.6 m.
-MOVES = np.array([(-6, 0), (-4, 4), (0, 6), (4, 4), (6, 0), (4, -4), (0, -6), (-4, -4)])
 
 #: reward per newly observed cell (a cell is 0.01 m^2: 1 per 10 m^2 seen)
 NEW_CELL_REWARD = 0.01 / 10
 #: penalty when a move runs into a wall (the robot stops before it)
 COLLISION_PENALTY = 2.0
-#: the IoU and "no reachable frontier" are checked every this many steps, and at the end
-CHECK_EVERY = 10
 
 
 class MotionPrimitiveEnv(gym.Env):
@@ -64,8 +59,7 @@ class MotionPrimitiveEnv(gym.Env):
 
     def _observe(self) -> dict:
         sim = self.sim
-        return {"map": robot_image(sim.observed, sim.pose),
-                "budget": np.float32([sim.remaining_budget / self.cfg.episode.budget_steps])}
+        return motion_observation(sim.observed, sim.pose, sim.remaining_budget, self.cfg)
 
     def _info(self, collided: bool = False) -> dict:
         sim = self.sim
@@ -82,7 +76,7 @@ class MotionPrimitiveEnv(gym.Env):
         start = options.get("start") or self._starts.draw(m, self.np_random)
         sim = self._sims.get(m.map_id)
         if sim is None:
-            sim = self._sims[m.map_id] = Simulator(m, make_predictor(self.predictor_spec, m),
+            sim = self._sims[m.map_id] = Simulator(m, build_predictor(self.predictor_spec, m),
                                                    self.cfg)
         self.sim = sim
         sim.reset(start)
@@ -91,11 +85,8 @@ class MotionPrimitiveEnv(gym.Env):
     def step(self, action):
         if self.sim is None or self.sim.done:
             raise RuntimeError("call reset() before step(), and again after the episode ends")
-        dr, dc = MOVES[int(action)]
-        collided, new = self.sim.move(int(dr), int(dc))
+        collided, new = apply_move(self.sim, action)
         reward = NEW_CELL_REWARD * new - (COLLISION_PENALTY if collided else 0.0)
-        if self.sim.remaining_budget <= 0 or self.sim.steps % CHECK_EVERY == 0:
-            self.sim.check_termination()
         return self._observe(), float(reward), self.sim.done, False, self._info(collided)
 
     def render(self):

@@ -27,6 +27,10 @@ import numpy as np
 from ..config import REPO_ROOT, Config, EpisodeConfig
 from ..grid import OCCUPIED, UNKNOWN
 from ..maps import Map, sample_starts, split_ids
+from ..metrics import coverage
+from ..planners import RULES, run_episode
+from ..predictors import ObservedOnlyPredictor, fixed_test_double
+from ..simulator import Simulator
 
 DATA_VERSION = 1
 FACTOR = 2
@@ -98,11 +102,6 @@ class MapSnapshots:
 
 
 def _snapshot_episode(m: Map, planner: str, start, seed: int, cfg: DataConfig) -> list:
-    from ..metrics import coverage
-    from ..planners import make_planner, run_episode
-    from ..predictors import ObservedOnlyPredictor, fixed_test_double
-    from ..simulator import Simulator
-
     sim_cfg = Config(episode=EpisodeConfig(budget_steps=cfg.budget_steps, iou_stop=1.01))
     predictor = fixed_test_double(m, seed) if planner == "mapex" else ObservedOnlyPredictor()
     sim = Simulator(m, predictor, sim_cfg)
@@ -116,7 +115,7 @@ def _snapshot_episode(m: Map, planner: str, start, seed: int, cfg: DataConfig) -
                 levels.pop(0)
             taken.append((cov, coarse_input(s.observed)))
 
-    run_episode(sim, make_planner(planner), start, seed=seed, on_decision=on_decision)
+    run_episode(sim, RULES[planner](), start, seed=seed, on_decision=on_decision)
     return taken
 
 

@@ -15,15 +15,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..config import REPO_ROOT
-from ..maps import Map
+from ..artifacts import PREDICTOR_WEIGHTS
 from ..predictors import Predictor, copy_known
-from .data import DataConfig, build_dataset, coarse_input, to_fine
+from ..sources import generated_map, maps_for
+from .data import DEFAULT_CACHE, DataConfig, build_dataset, coarse_input, to_fine
 from .model import MapUNet, ModelConfig
-from .sets import MemberSet, ensemble_sets
+from .sets import PREDICTOR_GENERATED_SEEDS, MemberSet, ensemble_sets
 from .train import PROFILES, TrainConfig, train_member
 
-DEFAULT_WEIGHTS = REPO_ROOT / "weights" / "predictor"
+#: the committed ensemble's folder (:data:`mapexrl.artifacts.PREDICTOR_WEIGHTS`)
+DEFAULT_WEIGHTS = PREDICTOR_WEIGHTS
 
 
 def cpu_has_bf16() -> bool:
@@ -111,13 +112,6 @@ class EnsemblePredictor(Predictor):
         return mean, var
 
 
-def _generated_map(seed: int) -> Map:
-    from ..generator import generate_floor_plan
-    from ..maps import map_from_raw
-    plan = generate_floor_plan(seed)
-    return map_from_raw(plan.map_id, plan.occ_map, plan.valid_space)
-
-
 def member_map_ids(st: MemberSet) -> list[str]:
     """The map ids a member trains on: its KTH maps, then its generated plans."""
     return list(st.kth) + [f"gen_{g:05d}" for g in st.generated]
@@ -130,9 +124,6 @@ def member_datasets(data_cfg: DataConfig, generated_seeds, n_members: int = 3,
     """The training snapshots of every map some member needs (built or read from the cache), each
     member's maps (:func:`.sets.ensemble_sets`), and whether the KTH maps were found. Without
     KTH data the generated training stand-ins take the KTH maps' place."""
-    from ..sources import maps_for
-    from .data import DEFAULT_CACHE
-
     kth = maps_for("train", data_dir, announce=False)
     kth_ids = [m.map_id for m in kth.maps] if kth.kth else []
     sets = ensemble_sets(n_members, held_out_building, kth_ids=kth_ids,
@@ -143,7 +134,7 @@ def member_datasets(data_cfg: DataConfig, generated_seeds, n_members: int = 3,
                 for k, s in enumerate(sets)]
     by_id = {m.map_id: m for m in kth.maps}
     for s in sorted({g for st in sets for g in st.generated}):
-        m = _generated_map(s)
+        m = generated_map(s)
         by_id[m.map_id] = m
     needed = sorted({i for st in sets for i in member_map_ids(st)})
     data = {d.map_id: d for d in build_dataset([by_id[i] for i in needed], data_cfg,
@@ -160,8 +151,6 @@ def train_ensemble(out_dir: str | Path = DEFAULT_WEIGHTS, profile: str = "paper"
     """Build (or load from the cache) the training snapshots, train the members, write the
     manifest. Resumable: finished members are kept, a member in progress resumes from its
     checkpoint. Returns the weights folder."""
-    from .sets import PREDICTOR_GENERATED_SEEDS
-
     out = Path(out_dir)
     manifest_path = out / "manifest.json"
     if manifest_path.exists() and all((out / m["dir"] / "weights.pt").exists()

@@ -10,6 +10,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from ..tables import mean_ci  # noqa: E402
 from ..viz import observed_image, save  # noqa: E402
 
 LABELS = {"observed": "observed only", "thicken": "thicken walls by 4 cells",
@@ -34,7 +35,6 @@ def loss_curves(weights_dir: str | Path, path: str | Path, title: str = "") -> P
 
 def quality_curves(df: pd.DataFrame, path: str | Path) -> Path:
     """Mean IoU (and 95 % CI over snapshots) versus coverage level, one line per method."""
-    from ..tables import mean_ci
     fig, ax = plt.subplots(figsize=(6, 4))
     for method, g in df.groupby("method"):
         levels = sorted(g.level.unique())

@@ -17,14 +17,19 @@ import sys
 import time
 from pathlib import Path
 
+import pandas as pd
+
+from ..artifacts import HELD_OUT_ROOT, PREDICTOR_WEIGHTS, held_out_dir
 from ..config import REPO_ROOT
 from ..maps import building_of, split_ids
 from ..sources import maps_for
-from ..tables import df_to_markdown
-from .ensemble import DEFAULT_WEIGHTS, EnsemblePredictor, train_ensemble
+from ..starts import load_eval_starts
+from ..tables import COMBINED, df_to_markdown, map_label, mean_ci, summarise
+from .ensemble import EnsemblePredictor, train_ensemble
+from .figures import quality_curves
 from .quality import evaluate_quality, quality_table, test_snapshots
 
-HELD_OUT_ROOT = REPO_ROOT / "weights" / "predictor_held_out"
+__all__ = ["HELD_OUT_ROOT", "main", "summary", "test_buildings"]
 
 
 def test_buildings() -> list[str]:
@@ -35,9 +40,6 @@ def test_buildings() -> list[str]:
 def summary(results=REPO_ROOT / "results") -> str:
     """The leakage report over every test building (see the module docstring); returns its
     markdown and writes ``held_out.{md,csv}`` beside the per-building files."""
-    import pandas as pd
-
-    from ..tables import COMBINED, map_label, mean_ci, summarise
     out = Path(results) / "predictor"
     missing = [b for b in test_buildings() if not (out / f"held_out_{b}.csv").exists()]
     if missing:
@@ -106,17 +108,16 @@ def main(argv=None) -> int:
         return 0
     if not args.building:
         ap.error("give --building B (one of " + ", ".join(test_buildings()) + ") or --summary")
-    weights = HELD_OUT_ROOT / args.building
+    weights = held_out_dir(args.building)
     if args.train:
         train_ensemble(weights, profile="paper", seed=0, held_out_building=args.building)
-    from ..evaluation import load_eval_starts
     test = [m for m in maps_for("test").maps if building_of(m.map_id) == args.building]
     if not test:
         print(f"error: no test map in building {args.building}", file=sys.stderr)
         return 2
     t = time.perf_counter()
     snaps = test_snapshots(test, load_eval_starts(test), n_starts=args.starts)
-    q = evaluate_quality(test, snaps, {"ensemble": EnsemblePredictor(DEFAULT_WEIGHTS),
+    q = evaluate_quality(test, snaps, {"ensemble": EnsemblePredictor(PREDICTOR_WEIGHTS),
                                        "ensemble_held_out": EnsemblePredictor(weights)})
     out = REPO_ROOT / "results" / "predictor"
     out.mkdir(parents=True, exist_ok=True)
@@ -128,7 +129,6 @@ def main(argv=None) -> int:
     (out / f"held_out_{args.building}.command.txt").write_text(
         "python -m mapexrl.prediction.held_out " + " ".join(argv if argv is not None else sys.argv[1:])
         + f"\nwall time {time.perf_counter() - t:.1f} s\n")
-    from .figures import quality_curves
     quality_curves(q, REPO_ROOT / "figures" / f"predictor_held_out_{args.building}.png")
     print(df_to_markdown(table))
     return 0

@@ -31,6 +31,9 @@ from ..config import Config, EpisodeConfig
 from ..grid import OCCUPIED, UNKNOWN
 from ..maps import Map
 from ..metrics import IoUMetric, coverage, dilate
+from ..planners import RULES, run_episode
+from ..predictors import ObservedOnlyPredictor
+from ..simulator import Simulator
 from .data import block_count, to_fine
 
 LEVELS = (0.2, 0.4, 0.6, 0.8)
@@ -39,10 +42,6 @@ LEVELS = (0.2, 0.4, 0.6, 0.8)
 def test_snapshots(maps_: Sequence[Map], starts: dict, n_starts: int = 3,
                    planners=("nearest", "random"), levels=LEVELS) -> list[dict]:
     """Observed maps at the coverage levels (see module docstring)."""
-    from ..planners import make_planner, run_episode
-    from ..predictors import ObservedOnlyPredictor
-    from ..simulator import Simulator
-
     out = []
     cfg = Config(episode=EpisodeConfig(iou_stop=1.01))
     for m in maps_:
@@ -58,7 +57,7 @@ def test_snapshots(maps_: Sequence[Map], starts: dict, n_starts: int = 3,
                                     "level": todo.pop(0), "coverage": cov,
                                     "observed": s.observed.copy()})
 
-                run_episode(sim, make_planner(planner), start, seed=i, on_decision=hook)
+                run_episode(sim, RULES[planner](), start, seed=i, on_decision=hook)
     return out
 
 

@@ -21,7 +21,7 @@ import matplotlib.pyplot as plt
 from mapexrl.viz import save
 
 # every scalar SB3 logged, from the TensorBoard files of all invocations (a resumed run included)
-log = policies.training_log(out_dir)
+log = logs.training_log(out_dir)
 rew = log[log.tag == "rollout/ep_rew_mean"]
 second = next((t for t in ("train/ent_coef", "train/entropy_loss") if (log.tag == t).any()), None)
 fig, axes = plt.subplots(1, 2 if second else 1, figsize=(10 if second else 6, 3.5), squeeze=False)
@@ -68,17 +68,18 @@ from pathlib import Path
 import pandas as pd
 from IPython.display import Image, display
 
-from mapexrl import policies
+from mapexrl.artifacts import POLICY_ROOT
+from mapexrl.rl import logs, training
 from mapexrl.config import REPO_ROOT
 
 quick = profile == "quick"
-out_dir = Path(out_dir or (REPO_ROOT / "work" / "quick" / "policies" / variant if quick else policies.WEIGHTS_ROOT / variant))
+out_dir = Path(out_dir or (REPO_ROOT / "work" / "quick" / "policies" / variant if quick else POLICY_ROOT / variant))
 fig_dir = Path(fig_dir or REPO_ROOT / "figures")
 if from_scratch and out_dir.exists():
     shutil.rmtree(out_dir)
-cfg = replace(policies.PROFILES["sac"][profile], seed=seed)
+cfg = replace(training.PROFILES["sac"][profile], seed=seed)
 t = time.perf_counter()
-policies.train_sac(out_dir, variant=variant, cfg=cfg, data_dir=data_dir)
+training.train_sac(out_dir, variant=variant, cfg=cfg, data_dir=data_dir)
 print(f"this run: {time.perf_counter() - t:.1f} s; weights in {out_dir}")'''),
     nbf.v4.new_code_cell('REWARD_LABEL = "reward (paper form)"\nTITLE = f"SAC training, {variant}"\nFIG_NAME = f"training_{variant}"\n' + curve),
 ], "notebooks/02_train_mapexrl.ipynb")
@@ -102,17 +103,18 @@ from pathlib import Path
 import pandas as pd
 from IPython.display import Image, display
 
-from mapexrl import policies
+from mapexrl.artifacts import POLICY_ROOT
+from mapexrl.rl import logs, training
 from mapexrl.config import REPO_ROOT
 
 quick = profile == "quick"
-out_dir = Path(out_dir or (REPO_ROOT / "work" / "quick" / "policies" / "motion_primitive" if quick else policies.WEIGHTS_ROOT / "motion_primitive"))
+out_dir = Path(out_dir or (REPO_ROOT / "work" / "quick" / "policies" / "motion_primitive" if quick else POLICY_ROOT / "motion_primitive"))
 fig_dir = Path(fig_dir or REPO_ROOT / "figures")
 if from_scratch and out_dir.exists():
     shutil.rmtree(out_dir)
-cfg = replace(policies.PROFILES["ppo"][profile], seed=seed)
+cfg = replace(training.PROFILES["ppo"][profile], seed=seed)
 t = time.perf_counter()
-policies.train_ppo(out_dir, cfg=cfg, data_dir=data_dir)
+training.train_ppo(out_dir, cfg=cfg, data_dir=data_dir)
 print(f"this run: {time.perf_counter() - t:.1f} s; weights in {out_dir}")'''),
     nbf.v4.new_code_cell('variant = "motion_primitive"\nREWARD_LABEL = "shaping reward (new cells - collisions)"\nTITLE = "PPO training, motion primitives"\nFIG_NAME = "training_motion_primitive"\n' + curve),
 ], "notebooks/03_train_motion_primitive.ipynb")

@@ -40,7 +40,7 @@ from IPython.display import Image, Markdown, display
 from mapexrl import evaluation, tables, user_study as us, viz
 from mapexrl.config import REPO_ROOT
 from mapexrl.pipeline import profile_setup
-from mapexrl.predictors import make_predictor
+from mapexrl.registry import make_predictor
 from mapexrl.sources import maps_for
 
 setup = profile_setup(profile, methods)

@@ -1,0 +1,96 @@
+"""Where artifacts live and how they are written: weights paths, content hashes, the code
+version, atomic writes.
+
+Every path of a committed weights file is built here, once; nothing here imports torch.
+
+| artifact | path |
+|---|---|
+| learned ensemble | ``weights/predictor/`` (``manifest.json``, ``member_k/weights.pt``) |
+| building-held-out ensembles | ``weights/predictor_held_out/<building>/`` |
+| trained policies | ``weights/policies/<variant>/policy.pt`` (or ``<policy_dir>/<variant>/policy.pt``) |
+"""
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+import subprocess
+import tempfile
+from pathlib import Path
+from typing import Callable, Sequence
+
+from . import __version__
+from .config import REPO_ROOT
+
+WEIGHTS_ROOT = REPO_ROOT / "weights"
+#: the committed learned ensemble
+PREDICTOR_WEIGHTS = WEIGHTS_ROOT / "predictor"
+#: one ensemble per test building, trained without any floor of it (the leakage check)
+HELD_OUT_ROOT = WEIGHTS_ROOT / "predictor_held_out"
+#: the committed trained policies, one folder per variant
+POLICY_ROOT = WEIGHTS_ROOT / "policies"
+#: File name of a trained policy (an SB3 policy without optimizer state: what evaluation loads).
+POLICY_FILE = "policy.pt"
+
+
+def policy_path(variant: str, policy_dir: str | os.PathLike | None = None) -> Path:
+    """``<policy_dir>/<variant>/policy.pt``; the committed policy when ``policy_dir`` is None."""
+    return Path(policy_dir or POLICY_ROOT) / variant / POLICY_FILE
+
+
+def held_out_dir(building: str) -> Path:
+    """Weights folder of the ensemble trained without building ``building``."""
+    return HELD_OUT_ROOT / str(building)
+
+
+def ensemble_files(folder: str | os.PathLike) -> list[Path]:
+    """The files an ensemble's predictions depend on: its manifest and every member's weights."""
+    folder = Path(folder)
+    return [folder / "manifest.json", *sorted(folder.glob("member_*/weights.pt"))]
+
+
+@functools.lru_cache(maxsize=64)
+def _file_sha(path: str, mtime_ns: int, size: int) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:12]
+
+
+def content_sha(paths: Sequence[Path]) -> str:
+    """Short content hash of some files ("" when none exists); one file: its own sha256[:12]."""
+    parts = [_file_sha(str(p), p.stat().st_mtime_ns, p.stat().st_size) for p in paths if p.is_file()]
+    if not parts:
+        return ""
+    if len(parts) == 1:
+        return parts[0]
+    return hashlib.sha256("".join(parts).encode()).hexdigest()[:12]
+
+
+def code_version() -> str:
+    """``git describe`` of the repository (with ``-dirty``), or the package version."""
+    try:
+        res = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=REPO_ROOT,
+                             capture_output=True, text=True, timeout=10)
+        if res.returncode == 0 and res.stdout.strip():
+            return res.stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return __version__
+
+
+def atomic_write(path: str | os.PathLike, write: Callable[[str], object]) -> None:
+    """Write ``path`` all at once: ``write(tmp)`` fills a temporary file beside it, which then
+    replaces ``path`` (``os.replace``); an interrupted write leaves the old file or none."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name, suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    """:func:`atomic_write` of a text file."""
+    atomic_write(path, lambda tmp: Path(tmp).write_text(text))

@@ -1,0 +1,215 @@
+"""Planners and predictors by name: the one module that parses a method or predictor name.
+
+It sits above every implementation and builds them; nothing below it imports it (the layering
+contracts of ``pyproject.toml`` hold that). The learned kinds (the ensemble, the trained
+policies) are imported when first asked for, so that naming a rule planner does not load torch.
+
+Methods (``evaluate --methods``):
+
+| name | what |
+|---|---|
+| a key of :data:`mapexrl.planners.RULES` | a rule planner (``nearest``, ``random``, ``mapex``, ``utility_greedy``, ...) |
+| ``mapexrl``, ``no_pred``, ``motion_primitive`` | a trained policy (:mod:`mapexrl.rl.agents`), from ``weights/policies`` or ``--policy-dir`` |
+| ``package.module:ClassName`` | a :class:`~mapexrl.planners.Planner` subclass of your own |
+
+Predictors (``evaluate --predictor``):
+
+| name | what |
+|---|---|
+| ``observed`` | no prediction: unknown taken as free |
+| ``test_double`` | a seeded smooth variance field (tests, benchmarks) |
+| ``oracle`` | the ground-truth walls |
+| ``ensemble`` | the committed learned ensemble (``weights/predictor``) |
+| ``ensemble:DIR`` | the ensemble of another weights folder |
+| ``ensemble_held_out`` | for each map, the ensemble trained without its building |
+| ``package.module:ClassName`` | a :class:`~mapexrl.predictors.Predictor` subclass of your own (constructed with no argument) |
+"""
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from . import artifacts
+from .maps import Map, building_of
+from .planners import RULES, Planner
+from .predictors import FixedPredictor, ObservedOnlyPredictor, Predictor, fixed_test_double
+
+# --- predictors -----------------------------------------------------------------------------
+#: predictors built from the map alone (no weights)
+SIMPLE_PREDICTORS: dict[str, Callable[[Map], Predictor]] = {
+    "observed": lambda m: ObservedOnlyPredictor(),
+    "test_double": lambda m: fixed_test_double(m),
+    "oracle": lambda m: FixedPredictor.oracle(m.ground_truth),
+}
+#: every predictor name (besides ``ensemble:DIR`` and ``package.module:ClassName``)
+PREDICTORS = (*SIMPLE_PREDICTORS, "ensemble", "ensemble_held_out")
+
+
+@dataclass(frozen=True)
+class PredictorName:
+    """A parsed predictor name."""
+
+    text: str
+    kind: str
+    """``"simple"``, ``"ensemble"``, ``"ensemble_held_out"`` or ``"custom"``."""
+    weights_dir: Path | None = None
+    """The ensemble's weights folder (kind ``"ensemble"``)."""
+
+    @property
+    def learned(self) -> bool:
+        """Whether it runs a torch network (set torch's threads before building it)."""
+        return self.kind in ("ensemble", "ensemble_held_out")
+
+    def weights_dir_for(self, map_id: str | None) -> Path | None:
+        """The weights folder whose ensemble predicts on ``map_id`` (None: no weights)."""
+        if self.kind == "ensemble_held_out":
+            return artifacts.held_out_dir(str(building_of(map_id) if map_id else None))
+        return self.weights_dir
+
+
+def parse_predictor(name: str) -> PredictorName:
+    """Parse a predictor name (module docstring); ValueError naming the known ones."""
+    if name in SIMPLE_PREDICTORS:
+        return PredictorName(name, "simple")
+    if name == "ensemble":
+        return PredictorName(name, "ensemble", artifacts.PREDICTOR_WEIGHTS)
+    if name.startswith("ensemble:"):
+        return PredictorName(name, "ensemble", Path(name.partition(":")[2]))
+    if name == "ensemble_held_out":
+        return PredictorName(name, "ensemble_held_out")
+    if ":" in name:
+        return PredictorName(name, "custom")
+    raise ValueError(f"unknown predictor {name!r}; known: {', '.join(sorted(PREDICTORS))}, "
+                     f"ensemble:DIR (or package.module:ClassName)")
+
+
+_ENSEMBLES: dict = {}
+
+
+def ensemble(weights_dir: str | Path | None = None) -> Predictor:
+    """The learned ensemble of ``weights_dir`` (default: the committed ``weights/predictor``),
+    loaded once per process and shared by every map."""
+    from .prediction.ensemble import EnsemblePredictor  # torch: loaded only when asked for
+    key = str(weights_dir or artifacts.PREDICTOR_WEIGHTS)
+    if key not in _ENSEMBLES:
+        _ENSEMBLES[key] = EnsemblePredictor(key)
+    return _ENSEMBLES[key]
+
+
+def held_out_ensemble(m: Map) -> Predictor:
+    """For map ``m``, the ensemble trained without any floor of its building (the leakage check
+    of ``python -m mapexrl.prediction.held_out``); a clear error when it has not been trained."""
+    building = building_of(m.map_id)
+    if building is None:
+        raise ValueError(f"map {m.map_id} is not a KTH map of a known building: it has no "
+                         f"building-held-out ensemble (use the predictor 'ensemble')")
+    folder = artifacts.held_out_dir(building)
+    if not (folder / "manifest.json").exists():
+        raise FileNotFoundError(
+            f"{folder}: no building-held-out ensemble for map {m.map_id}; train it with "
+            f"python -m mapexrl.prediction.held_out --building {building} --train")
+    return ensemble(folder)
+
+
+def make_predictor(name: str, m: Map) -> Predictor:
+    """The predictor called ``name`` (module docstring) for map ``m``."""
+    p = parse_predictor(name)
+    if p.kind == "simple":
+        return SIMPLE_PREDICTORS[name](m)
+    if p.kind == "ensemble":
+        return ensemble(p.weights_dir)
+    if p.kind == "ensemble_held_out":
+        return held_out_ensemble(m)
+    return _user_class(name, Predictor, "predictor")()
+
+
+def predictor_factory(name: str) -> Callable[[Map], Predictor]:
+    """``map -> predictor`` for a name, checked now (what the environments take)."""
+    parse_predictor(name)
+    return lambda m: make_predictor(name, m)
+
+
+# --- planners -------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TrainedPolicy:
+    """A trained method: its agent class in :mod:`mapexrl.rl.agents` and its weights."""
+
+    agent: str
+    """Class name in :mod:`mapexrl.rl.agents`."""
+    algorithm: str
+    """``"sac"`` or ``"ppo"``."""
+
+
+#: the trained methods by name (their weights: ``<policy_dir>/<name>/policy.pt``)
+TRAINED: dict[str, TrainedPolicy] = {
+    "mapexrl": TrainedPolicy("SACFrontierPlanner", "sac"),
+    "no_pred": TrainedPolicy("NoPredPlanner", "sac"),
+    "motion_primitive": TrainedPolicy("MotionPrimitivePolicy", "ppo"),
+}
+#: every method name (besides ``package.module:ClassName``)
+METHODS = (*RULES, *TRAINED)
+
+
+def _user_class(name: str, base: type, what: str) -> type:
+    module, _, attr = name.partition(":")
+    try:
+        cls = getattr(importlib.import_module(module), attr)
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f"cannot load {what} {name!r}: {exc}") from None
+    if not (isinstance(cls, type) and issubclass(cls, base)):
+        raise ValueError(f"{name!r} is not a {base.__module__}.{base.__name__} subclass")
+    return cls
+
+
+def check_method(name: str) -> None:
+    """ValueError unless ``name`` is a method (a user's class is imported to check it)."""
+    if name in RULES or name in TRAINED:
+        return
+    if ":" in name:
+        _user_class(name, Planner, "planner")
+        return
+    raise ValueError(f"unknown method {name!r}; known: {', '.join(sorted(METHODS))} "
+                     f"(or package.module:ClassName)")
+
+
+def missing_policy(name: str, policy_dir=None) -> Path | None:
+    """For a trained method whose weights file is absent, that file's path; None otherwise."""
+    if name not in TRAINED:
+        return None
+    path = artifacts.policy_path(name, policy_dir)
+    return None if path.exists() else path
+
+
+def make_planner(name: str, policy_dir=None) -> Planner:
+    """The method called ``name`` (module docstring). ``policy_dir``: a folder of trained
+    policies (``<dir>/<variant>/policy.pt``) instead of the committed ones (e.g. the quick
+    profile's)."""
+    check_method(name)
+    if name in RULES:
+        return RULES[name]()
+    if name in TRAINED:
+        from .rl import agents  # torch and SB3: loaded only when a trained method is asked for
+        return getattr(agents, TRAINED[name].agent)(artifacts.policy_path(name, policy_dir))
+    return _user_class(name, Planner, "planner")()
+
+
+# --- what an episode depends on -------------------------------------------------------------
+def weights_tags(method: str, predictor: str, policy_dir=None, map_id: str | None = None) -> dict:
+    """Content hashes of the weights an episode depends on: the trained policy (for a trained
+    method) and the ensemble (for an ensemble predictor; the map's own for
+    ``ensemble_held_out``). Stored in each row; a finished episode whose weights changed since
+    is run again."""
+    tags = {"policy_sha": "", "predictor_sha": ""}
+    if method in TRAINED:
+        tags["policy_sha"] = artifacts.content_sha([artifacts.policy_path(method, policy_dir)])
+    folder = parse_predictor(predictor).weights_dir_for(map_id)
+    if folder is not None:
+        tags["predictor_sha"] = artifacts.content_sha(artifacts.ensemble_files(folder))
+    return tags
+
+
+def uses_torch(method: str, predictor: str) -> bool:
+    """Whether an episode of ``method`` with ``predictor`` runs torch networks."""
+    return method in TRAINED or parse_predictor(predictor).learned
