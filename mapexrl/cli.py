@@ -17,10 +17,9 @@ from dataclasses import replace
 from pathlib import Path
 
 from . import evaluation, maps, registry, tables, viz
-from .config import REPO_ROOT, resolve_data_dir
+from .config import OPTIONS, REPO_ROOT, configure, option_default, resolve_data_dir
 from .generator import generate_dataset
 from .sources import maps_for
-from .starts import STARTS_SEED
 
 
 def _cmd_maps(args) -> int:
@@ -76,27 +75,35 @@ def _cmd_evaluate(args) -> int:
     if absent:
         raise ValueError("no trained policy: " + "; ".join(
             f"{p} (python -m mapexrl train {m})" for m, p in absent.items()))
-    ms, kth = _select_maps(args.maps, args.data)
-    starts = evaluation.load_eval_starts(ms, n=args.starts, seed=args.seed)
+    cfg = _config(args)
+    ms, kth = _select_maps(args.maps, cfg.data_dir)
     out = Path(args.out or REPO_ROOT / "results" / "evaluation" / args.predictor)
-    spec = evaluation.RunSpec(out_dir=str(out), predictor=args.predictor,
-                              data_dir=str(args.data) if args.data else None,
-                              code_version=evaluation.code_version(), kth=kth,
-                              policy_dir=str(args.policy_dir) if args.policy_dir else None)
-    episodes = evaluation.episodes_for(methods, starts, seed=args.seed)
-    t = time.perf_counter()
-    df = evaluation.evaluate(episodes, spec, n_jobs=args.jobs, backend=args.backend)
-    wall = time.perf_counter() - t
-    df = df[df["method"].isin(methods) & df["map"].isin([m.map_id for m in ms])]
+    df, wall = evaluation.run_protocol(methods, ms, out, args.predictor, cfg, kth=kth,
+                                       policy_dir=args.policy_dir, n_jobs=args.jobs,
+                                       backend=args.backend)
     title = (f"{len(df)} episodes, predictor '{args.predictor}', "
              f"{'KTH maps' if kth else 'GENERATED maps (no KTH data)'}")
-    paths = tables.write_table2(df, out, title)
+    paths = tables.build_table2(df, out, title)
     (out / "command.txt").write_text(
         "python -m mapexrl " + " ".join(sys.argv[1:] if argv_cache is None else argv_cache)
-        + f"\nwall time of this invocation: {wall:.1f} s\ncode version: {spec.code_version}\n")
+        + f"\nwall time of this invocation: {wall:.1f} s\n"
+        f"code version: {evaluation.code_version()}\n")
     print(paths["md"].read_text())
     print(f"wall time {wall:.1f} s; results in {out}")
     return 0
+
+
+def _add_options(p, names) -> None:
+    """The run options (mapexrl.config.OPTIONS) as flags; their notebook parameters have the
+    same names."""
+    for name in names:
+        p.add_argument("--" + name.replace("_", "-"), dest=name, type=int, default=None,
+                       help=f"{OPTIONS[name][2]} (default {option_default(name)})")
+
+
+def _config(args):
+    """The run's Config from the option flags and --data."""
+    return configure(data=args.data, **{k: getattr(args, k) for k in OPTIONS if hasattr(args, k)})
 
 
 def _cmd_train(args) -> int:
@@ -109,13 +116,18 @@ def _cmd_train(args) -> int:
     if algo == "sac" and not args.out and {"reward_scale", "generated_maps"} & set(extra):
         raise ValueError("an experiment (--reward-scale, --generated-maps) needs --out: the "
                          "default folder holds the paper-profile policy")
+    env_cfg = _config(args)
+    if not args.out and env_cfg != configure(data=args.data):
+        raise ValueError("--budget / --top-n other than the paper's need --out: the default "
+                         "folder holds the paper-profile policy")
     cfg = replace(training.PROFILES[algo][args.profile], seed=args.seed, **extra)
     out = Path(args.out) if args.out else None
     t = time.perf_counter()
     if algo == "sac":
-        path = training.train_sac(out, variant=args.variant, cfg=cfg, data_dir=args.data)
+        path = training.train_sac(out, variant=args.variant, cfg=cfg, data_dir=env_cfg.data_dir,
+                                  env_cfg=env_cfg)
     else:
-        path = training.train_ppo(out, cfg=cfg, data_dir=args.data)
+        path = training.train_ppo(out, cfg=cfg, data_dir=env_cfg.data_dir, env_cfg=env_cfg)
     print(f"{args.variant}: {path} ({time.perf_counter() - t:.1f} s in this run)")
     return 0
 
@@ -144,15 +156,13 @@ def main(argv=None) -> int:
     p.set_defaults(fn=_cmd_generate)
     p = sub.add_parser("evaluate", help="run episodes and build Table II")
     p.add_argument("--methods", default="nearest,random",
-                   help="comma-separated method names (nearest, random, mapex, ...)")
+                   help="comma-separated method names: " + ", ".join(registry.METHODS)
+                   + ", or package.module:ClassName for a planner of your own")
     p.add_argument("--maps", default="test", help="train, test, all, * or comma-separated ids")
     p.add_argument("--data", help="folder of maps in MapEx format (a user's own buildings)")
     p.add_argument("--predictor", default="observed",
                    help="predictor used by the planners and for the IoU (observed, test_double, ...)")
-    p.add_argument("--starts", type=int, default=15,
-                   help="starts per map (the fixed file where it lists the map, else drawn)")
-    p.add_argument("--seed", type=int, default=STARTS_SEED,
-                   help="seed of drawn starts and of the episodes")
+    _add_options(p, ("starts", "seed", "budget", "top_n"))
     p.add_argument("--out", help="output folder (default results/evaluation/<predictor>)")
     p.add_argument("--policy-dir", help="folder of trained policies (<dir>/<variant>/policy.pt) to "
                                         "use instead of the committed weights/policies")
@@ -163,7 +173,8 @@ def main(argv=None) -> int:
     p = sub.add_parser("train", help="train a policy (resumes from its last checkpoint)")
     p.add_argument("variant", choices=("mapexrl", "no_pred", "motion_primitive"))
     p.add_argument("--profile", choices=("quick", "paper"), default="paper")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of SAC / PPO and of the environment")
+    _add_options(p, ("budget", "top_n"))
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: the profile's)")
     p.add_argument("--out", help="run folder (default weights/policies/<variant>)")
     p.add_argument("--data", help="folder of maps in MapEx format")

@@ -3,11 +3,16 @@
 Every constant of the simulator lives here once; modules take a config object (or the
 field they need) instead of repeating numbers. Units are stated per field: cells are
 grid cells of the simulator map (0.1 m), metres are metres.
+
+The run options a user sets (:data:`OPTIONS`: ``budget``, ``top_n``, ``starts``, ``seed``,
+``data``) have one name everywhere: the CLI flag (``--budget``, ``--top-n``, ...), the papermill
+parameter of the notebooks, and the keyword of :func:`configure`, which turns them into a
+:class:`Config`.
 """
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 #: Root of the repository (the folder holding ``pyproject.toml``).
@@ -111,12 +116,14 @@ class EpisodeConfig:
     budget_steps: int = 500
     """B: steps per episode (one step = up to 6 path cells, about 0.6 m; 500 steps ~ 300 m)."""
     iou_stop: float = 0.95
-    """The episode ends once the predicted-map IoU reaches this."""
+    """The episode ends once the predicted-map IoU reaches this (:data:`NEVER` = never)."""
     iou_every_k_steps: int = 0
     """Besides every decision and the end, evaluate the IoU every k steps (0 = never): denser
     IoU-versus-distance curves at the cost of one prediction per evaluation."""
     reward_iou_offset: float = 0.4
-    """delta_IoU of the paper's reward max(0, IoU - delta) * 1000 + B_r."""
+    """delta_IoU of the paper's reward max(0, IoU - delta) * reward_iou_scale + B_r."""
+    reward_iou_scale: float = 1000.0
+    """The IoU's weight in the paper's reward (and in the user study's IoU x 1000 + B_r)."""
 
 
 @dataclass(frozen=True)
@@ -125,6 +132,17 @@ class StartConfig:
 
     min_wall_distance_m: float = 0.3
     """Starts are at least this far (Euclidean, cell centre to wall cell centre) from any wall."""
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    """The evaluation protocol (SPEC section 9)."""
+
+    starts: int = 15
+    """Starts per map: the first ``starts`` of the fixed file where it lists the map, else drawn."""
+    seed: int = 20250301
+    """Seed of drawn starts and of the episodes (an episode's seed: this, its map id and its
+    start index; :func:`mapexrl.evaluation.episode_seed`)."""
 
 
 @dataclass(frozen=True)
@@ -139,11 +157,54 @@ class Config:
     starts: StartConfig = field(default_factory=StartConfig)
     scoring: ScoringConfig = field(default_factory=ScoringConfig)
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
+    evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
     data_dir: str | None = None
     """Folder of maps in MapEx format; None = $MAPEXRL_DATA, else the shared KTH folder."""
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+#: an ``iou_stop`` no IoU reaches: episodes that run until the budget or the frontiers end
+NEVER = float("inf")
+
+#: the run options, one name for the CLI flag (``--top-n``), the notebook parameter and
+#: :func:`configure`: option -> (section of :class:`Config`, field, help)
+OPTIONS: dict[str, tuple[str, str, str]] = {
+    "budget": ("episode", "budget_steps", "B: steps per episode (one step <= 0.6 m)"),
+    "top_n": ("scoring", "top_n", "N: frontier slots of the policy (a trained policy fixes it)"),
+    "starts": ("evaluation", "starts", "starts per map (the fixed file where it lists the map, else drawn)"),
+    "seed": ("evaluation", "seed", "seed of drawn starts and of the episodes"),
+}
+
+
+def configure(cfg: Config | None = None, data=None, **options) -> Config:
+    """``cfg`` (default: the paper's) with the :data:`OPTIONS` that are not None set, and the
+    data folder ``data`` (None: keep ``cfg.data_dir``)::
+
+        configure(budget=300, top_n=5, data="my_maps")
+    """
+    cfg = cfg or Config()
+    unknown = set(options) - set(OPTIONS)
+    if unknown:
+        raise ValueError(f"unknown option(s) {', '.join(sorted(unknown))}; known: "
+                         f"{', '.join(OPTIONS)}, data")
+    for name, value in options.items():
+        if value is None:
+            continue
+        section, key, _ = OPTIONS[name]
+        if not isinstance(value, int) or value <= 0:
+            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        cfg = replace(cfg, **{section: replace(getattr(cfg, section), **{key: value})})
+    if data is not None:
+        cfg = replace(cfg, data_dir=str(data))
+    return cfg
+
+
+def option_default(name: str, cfg: Config | None = None):
+    """The value of option ``name`` in ``cfg`` (default: the paper's config)."""
+    section, key, _ = OPTIONS[name]
+    return getattr(getattr(cfg or Config(), section), key)
 
 
 def resolve_data_dir(data_dir: str | os.PathLike | None = None) -> Path:

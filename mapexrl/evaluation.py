@@ -16,6 +16,7 @@ import functools
 import json
 import re
 import time
+import zlib
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Iterable, Sequence
@@ -33,7 +34,7 @@ from .starts import (STARTS_PER_MAP, STARTS_SEED, STARTS_VERSION, draw_eval_star
                      load_eval_starts, starts_file)
 
 __all__ = ["Episode", "RunSpec", "code_version", "draw_eval_starts", "episodes_for", "evaluate",
-           "finished", "load_episode", "load_eval_starts", "load_rows", "row_key", "run_job",
+           "episode_seed", "finished", "load_episode", "load_eval_starts", "load_rows", "row_key", "run_job", "run_protocol",
            "stale", "starts_file", "weights_tags", "STARTS_PER_MAP", "STARTS_SEED",
            "STARTS_VERSION"]
 
@@ -59,15 +60,19 @@ def row_key(row) -> str:
     return Episode(row.method, row.map, int(row.start_index), (0, 0), 0).key
 
 
+def episode_seed(seed: int, map_id: str, start_index: int) -> int:
+    """The seed of the episode from start ``start_index`` of map ``map_id``: a function of the
+    two (and of the run's ``seed``) only, so that evaluating a subset of the maps, or the maps in
+    another order, gives every episode the same seed, and every method the same seed on the same
+    episode."""
+    return seed * 100_003 + (zlib.crc32(map_id.encode()) % 1_000_000) * 1000 + int(start_index)
+
+
 def episodes_for(methods: Sequence[str], starts: dict[str, np.ndarray], seed: int = 0) -> list[Episode]:
-    """Every (method, map, start) combination; the episode seed depends on map and start only,
-    so that every method sees the same seed on the same episode."""
-    out = []
-    for mi, (map_id, cells) in enumerate(starts.items()):
-        for i, (r, c) in enumerate(np.asarray(cells)):
-            for method in methods:
-                out.append(Episode(method, map_id, i, (int(r), int(c)), seed * 100_003 + mi * 1000 + i))
-    return out
+    """Every (method, map, start) combination, seeded by :func:`episode_seed`."""
+    return [Episode(method, map_id, i, (int(r), int(c)), episode_seed(seed, map_id, i))
+            for map_id, cells in starts.items() for i, (r, c) in enumerate(np.asarray(cells))
+            for method in methods]
 
 
 @functools.lru_cache(maxsize=32)
@@ -214,3 +219,25 @@ def evaluate(episodes: Iterable[Episode], spec: RunSpec, cfg: Config = Config(),
         df = df.sort_values(["method", "map", "start_index"]).reset_index(drop=True)
         atomic_write(out / "episodes.csv", lambda tmp: df.to_csv(tmp, index=False))
     return df
+
+
+def run_protocol(methods: Sequence[str], maps_: Sequence[Map], out_dir: str | Path,
+                 predictor: str = "ensemble", cfg: Config = Config(), kth: bool = True,
+                 policy_dir: str | None = None, n_jobs: int = -1, backend: str = "loky",
+                 progress: bool = True):
+    """The evaluation protocol, as the CLI (``evaluate``) and notebook 04 run it: the first
+    ``cfg.evaluation.starts`` fixed starts of each map (:func:`load_eval_starts`), every method
+    from each, seeded by ``cfg.evaluation.seed``; finished episodes in ``out_dir`` are reused.
+    Returns this protocol's rows (``out_dir`` may hold others; a ``key`` column names each
+    episode's files) and the wall time of the call (s)."""
+    starts = load_eval_starts(maps_, n=cfg.evaluation.starts, seed=cfg.evaluation.seed)
+    episodes = episodes_for(methods, starts, seed=cfg.evaluation.seed)
+    spec = RunSpec(out_dir=str(out_dir), predictor=predictor, data_dir=cfg.data_dir,
+                   code_version=code_version(), kth=kth,
+                   policy_dir=str(policy_dir) if policy_dir else None)
+    t = time.perf_counter()
+    df = evaluate(episodes, spec, cfg, n_jobs=n_jobs, backend=backend, progress=progress)
+    wall = time.perf_counter() - t
+    keys = {e.key for e in episodes}
+    df = df.assign(key=[row_key(r) for r in df.itertuples()])
+    return df[df["key"].isin(keys)].reset_index(drop=True), wall

@@ -26,7 +26,6 @@ from .scoring import TopN, select_top_n
 
 IMAGE_SIZE = 128
 RESIZE = 256
-CROP = 1600
 PAD_VALUE = 0.5
 
 
@@ -57,18 +56,21 @@ def _robot_image(grid, r0, c0, crop, resize, pad, out):
             out[i, j] = np.uint8(min(max(best, 0.0), 1.0) * 255.0 + 0.5)
 
 
-def robot_image(grid: np.ndarray, pose) -> np.ndarray:
-    """uint8 [1, 128, 128] robot-centred image of ``grid`` (values in [0, 1])."""
+def robot_image(grid: np.ndarray, pose, cfg: Config = Config()) -> np.ndarray:
+    """uint8 [1, 128, 128] robot-centred image of ``grid`` (values in [0, 1]); the crop is
+    ``2 x cfg.scoring.crop_half_cells`` cells wide (1600)."""
     out = np.empty((IMAGE_SIZE, IMAGE_SIZE), dtype=np.uint8)
     _robot_image(np.ascontiguousarray(grid, dtype=np.float32), int(pose[0]), int(pose[1]),
-                 CROP, RESIZE, PAD_VALUE, out)
+                 2 * cfg.scoring.crop_half_cells, RESIZE, PAD_VALUE, out)
     return out[None]
 
 
-def frontier_vector(decision, cfg: Config = Config(), use_prediction: bool = True,
+def frontier_vector(decision, cfg: Config | None = None, use_prediction: bool = True,
                     slots: TopN | None = None) -> np.ndarray:
     """float32 [5 N + 1] frontier features of a decision's top-N slots (module docstring);
-    ``slots``: the decision's :func:`decision_slots`, when already known."""
+    ``slots``: the decision's :func:`decision_slots`, when already known. ``cfg`` (here and
+    below): None = the configuration of the decision's simulator."""
+    cfg = cfg or decision.sim.cfg
     n = cfg.scoring.top_n
     if slots is None:
         slots = decision_slots(decision, cfg, use_prediction)
@@ -86,8 +88,9 @@ def frontier_vector(decision, cfg: Config = Config(), use_prediction: bool = Tru
     return np.concatenate([feats.reshape(-1), np.float32([budget])]).astype(np.float32)
 
 
-def decision_slots(decision, cfg: Config = Config(), use_prediction: bool = True):
+def decision_slots(decision, cfg: Config | None = None, use_prediction: bool = True) -> TopN:
     """The N slots: by prediction score, or (No-Pred) by utility score."""
+    cfg = cfg or decision.sim.cfg
     if use_prediction:
         return decision.top_n
     return select_top_n(decision.utility, decision.utility, decision.centres,
@@ -95,15 +98,16 @@ def decision_slots(decision, cfg: Config = Config(), use_prediction: bool = True
                         decision.resolution_m, cfg.scoring)
 
 
-def policy_observation(decision, cfg: Config = Config(), use_prediction: bool = True
+def policy_observation(decision, cfg: Config | None = None, use_prediction: bool = True
                        ) -> tuple[dict, TopN]:
     """The frontier policy's observation of a decision, ``{"map": uint8 [1, 128, 128],
     "frontiers": float32 [5 N + 1]}``, and the N slots an action indexes (:func:`slot_frontier`).
     ``use_prediction=False`` is No-Pred's: the observed map, slots by utility score, prediction
     scores zeroed."""
+    cfg = cfg or decision.sim.cfg
     slots = decision_slots(decision, cfg, use_prediction)
     grid = decision.mean if use_prediction else decision.observed
-    return ({"map": robot_image(grid, decision.pose),
+    return ({"map": robot_image(grid, decision.pose, cfg),
              "frontiers": frontier_vector(decision, cfg, use_prediction, slots)}, slots)
 
 
@@ -111,7 +115,7 @@ def terminal_observation(grid: np.ndarray, pose, remaining_budget: int, cfg: Con
     """The frontier observation once the episode has ended: the map image, no slot, B_r / B."""
     vec = np.zeros(5 * cfg.scoring.top_n + 1, np.float32)
     vec[-1] = remaining_budget / cfg.episode.budget_steps
-    return {"map": robot_image(grid, pose), "frontiers": vec}
+    return {"map": robot_image(grid, pose, cfg), "frontiers": vec}
 
 
 def slot_frontier(action, slots: TopN) -> int:
@@ -124,5 +128,5 @@ def slot_frontier(action, slots: TopN) -> int:
 def motion_observation(observed: np.ndarray, pose, remaining_budget: int, cfg: Config = Config()) -> dict:
     """The motion-primitive policy's observation: ``{"map": the robot-centred observed map,
     "budget": float32 [B_r / B]}``."""
-    return {"map": robot_image(observed, pose),
+    return {"map": robot_image(observed, pose, cfg),
             "budget": np.float32([remaining_budget / cfg.episode.budget_steps])}

@@ -41,6 +41,8 @@ class Stage:
     """The notebook runs episodes and takes ``reevaluate`` (``--reevaluate``)."""
     trains: bool = False
     """The notebook trains weights (its first output); ``--no-train`` skips it when they are absent."""
+    data_param: str = "data"
+    """The notebook's parameter naming the data folder (the CLI's ``--data``)."""
 
 
 #: the committed weights the evaluation stages depend on (a retrained policy reruns them)
@@ -79,6 +81,16 @@ STAGES: tuple[Stage, ...] = (
                    "results/user_study{suffix}/policy_rows.csv",
                    "figures/user_study_map4{suffix}.png", "figures/user_study_interface{suffix}.png"),
           inputs=("mapexrl/data", "results/user_study/sessions", *TRAINED_WEIGHTS),
+          evaluates=True, data_param="data_dir"),
+    Stage("06_diagnostics", "notebooks/06_diagnostics.ipynb",
+          outputs=("results/diagnostics{suffix}/paired.md",
+                   "results/diagnostics{suffix}/observation_and_training_stats.json",
+                   "results/diagnostics{suffix}/predictor_train_vs_test.md",
+                   "results/predictor{suffix}/auroc_error_profile.md",
+                   "results/predictor{suffix}/auroc_scores.md",
+                   "results/predictor{suffix}/auroc_variants.md",
+                   "figures/diagnostics_mapexrl_vs_mapex{suffix}.png"),
+          inputs=("mapexrl/data", "results/table2{suffix}/table2.csv", *TRAINED_WEIGHTS),
           evaluates=True),
 )
 
@@ -231,7 +243,7 @@ def run(profile: str = "paper", from_scratch: bool = False, data_dir: str | None
         executed = out_dir / f"{stage.name}{suffix}.ipynb"
         try:
             pm.execute_notebook(str(REPO_ROOT / stage.notebook), str(executed),
-                                parameters={"profile": profile, "data_dir": data_dir,
+                                parameters={"profile": profile, stage.data_param: data_dir,
                                             **dict(stage.params),
                                             **({"from_scratch": True} if scratch else {}),
                                             **({"reevaluate": True} if forced else {})},

@@ -211,7 +211,7 @@ def visible_variance(mean, variance, centre, dr, dc, steps, stop_p=0.8):
     return sum(float(variance[r, c]) for (r, c) in seen)
 
 
-def robot_image(grid, pose, crop=1600, resize=256, pad=0.5):
+def robot_image(grid, pose, crop, resize=256, pad=0.5):
     """Reference of :func:`mapexrl.observation.robot_image`, written the other way round: every
     cell of the ``crop`` x ``crop`` window centred on the robot (``pad`` outside the map) sends
     its value to the resized pixel its centre falls in (``floor((r + 0.5) / scale)``), each

@@ -5,10 +5,12 @@ import os
 import sys
 from dataclasses import dataclass
 
+import pandas as pd
+
 from .config import GridConfig
 from .generator import generate_floor_plan
-from .maps import (Map, MapsNotFoundError, available_maps, load_maps, map_from_raw,
-                   missing_maps_message, resolve_data_dir, split_ids)
+from .maps import (Map, MapsNotFoundError, available_maps, building_of, load_maps, map_from_raw,
+                   missing_maps_message, resolve_data_dir, split_ids, start_candidates)
 
 #: Seeds of the generated stand-ins for each split (disjoint, so no generated test plan is
 #: ever a training plan).
@@ -64,3 +66,30 @@ def maps_for(split: str, data_dir: str | os.PathLike | None = None, allow_genera
               f"kth_test_maps/ folder of a MapEx clone for the real data.\n{bar}",
               file=sys.stderr)
     return MapSet(generated_maps(split, grid), kth=False, origin="generated")
+
+
+def map_table(splits: dict[str, list[Map]]) -> pd.DataFrame:
+    """One row per map of ``{split name: maps}``: id, split, paper name, building, size (m),
+    rooms, room area (m^2) and start cells (``results/maps.csv``)."""
+    return pd.DataFrame([
+        {"map": m.map_id, "split": split, "paper name": m.paper_name or "",
+         "building": building_of(m.map_id) or "", "height m": round(m.size_m[0], 1),
+         "width m": round(m.size_m[1], 1), "rooms": int(m.valid_space.max()),
+         "room area m2": round(float(m.rooms.sum()) * m.resolution_m ** 2),
+         "start cells": int(start_candidates(m).sum())}
+        for split, ms in splits.items() for m in ms])
+
+
+def gallery_plans(sizes=((13, 40), (22, 60), (30, 103), (44, 133)), seed: int = 500) -> list[Map]:
+    """Generated plans of growing size (h, w in metres) for the gallery beside real ones."""
+    out = []
+    for i, (h, w) in enumerate(sizes):
+        plan = generate_floor_plan(seed + i, height_m=h, width_m=w)
+        out.append(map_from_raw(plan.map_id, plan.occ_map, plan.valid_space))
+    return out
+
+
+def size_quartiles(maps_: list[Map]) -> list[Map]:
+    """Four of ``maps_`` spread over their sizes: the smallest, the thirds, the largest."""
+    real = sorted(maps_, key=lambda m: m.shape[0] * m.shape[1])
+    return [real[0], real[len(real) // 3], real[2 * len(real) // 3], real[-1]]

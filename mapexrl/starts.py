@@ -9,12 +9,13 @@ from typing import Sequence
 
 import numpy as np
 
-from .config import Config
+from .config import Config, EvaluationConfig
 from .maps import Map, sample_starts
 
 STARTS_VERSION = 1
-STARTS_SEED = 20250301
-STARTS_PER_MAP = 15
+#: the protocol's defaults (:class:`mapexrl.config.EvaluationConfig`)
+STARTS_SEED = EvaluationConfig.seed
+STARTS_PER_MAP = EvaluationConfig.starts
 
 
 def starts_file(version: int = STARTS_VERSION) -> Path:

@@ -18,11 +18,26 @@ from .maps import splits
 
 COMBINED = "Combined"
 
+#: table names of the rule planners that are not in the paper (mapexrl.planners), after its six
+RULE_NAMES = {"utility_greedy": "Utility Greedy", "prediction_greedy": "Prediction Greedy",
+              "random_utility_top_n": "Random (utility top-N)"}
+
 
 @functools.lru_cache(maxsize=1)
 def paper_results() -> dict:
     with resources.files("mapexrl.data").joinpath("paper_results.json").open() as f:
         return json.load(f)
+
+
+def method_names() -> dict[str, str]:
+    """Table name of every named method, in Table II order: the paper's six, then the rules."""
+    return {**paper_results()["method_names"], **RULE_NAMES}
+
+
+def table2_order(methods) -> list[str]:
+    """``methods`` in Table II order (:func:`method_names`; other methods last, sorted)."""
+    present = set(methods)
+    return [m for m in method_names() if m in present] + sorted(present - set(method_names()))
 
 
 def mean_ci(values, confidence: float = 0.95) -> tuple[float, float, int]:
@@ -80,7 +95,7 @@ def improvements(summary: pd.DataFrame, every_method: bool = False) -> pd.DataFr
     says which)."""
     rew = summary[summary.metric == "reward"].set_index(["method", "map"])["mean"]
     paper = paper_results()
-    names = paper["method_names"]
+    names = method_names()
     out = []
     for item in paper["improvements"]:
         out.append({"comparison": item["what"], "ours_percent": _percent(rew, item["a"], item["b"],
@@ -109,7 +124,7 @@ def _fmt(mean, ci, digits):
 
 def markdown_table2(summary: pd.DataFrame, title: str = "") -> str:
     """Table II in Markdown: per map and combined, reward and IoU (ours), the paper's beside."""
-    names = paper_results()["method_names"]
+    names = method_names()
     maps_ = list(dict.fromkeys(summary["map"]))
     lines = []
     if title:
@@ -155,6 +170,41 @@ def write_table2(rows: pd.DataFrame, out_dir: str | Path, title: str = "") -> di
     return paths
 
 
+def build_table2(rows: pd.DataFrame, out_dir: str | Path, title: str = "",
+                 untrained=()) -> dict:
+    """Table II and what goes with it, from the episode rows, into ``out_dir``: ``table2.md``,
+    ``table2.csv`` (tidy), ``table2.tex``, ``improvements.csv`` (MapExRL over every method, the
+    paper's beside) and ``ranking.csv``. Methods in Table II order (:func:`table2_order`).
+    ``untrained``: methods left out for want of a trained policy (noted under the table). Returns
+    the paths, the ``summary`` (:func:`summarise`) and ``ranking`` tables and the ``rows`` in
+    Table II order."""
+    out_dir = Path(out_dir)
+    order = table2_order(rows["method"])
+    rows = rows.assign(method=pd.Categorical(rows["method"], order, ordered=True))
+    rows = rows.sort_values(["method", "map", "start_index"]).assign(
+        method=lambda d: d["method"].astype(str))
+    paths = write_table2(rows, out_dir, title)
+    summary = summarise(rows)
+    paths["tex"] = out_dir / "table2.tex"
+    paths["tex"].write_text(latex_table2(summary))
+    paths["improvements"] = out_dir / "improvements.csv"
+    improvements(summary, every_method=True).to_csv(paths["improvements"], index=False)
+    rank = ranking(summary)
+    paths["ranking"] = out_dir / "ranking.csv"
+    rank.to_csv(paths["ranking"], index=False)
+    if untrained:
+        paths["md"].write_text(paths["md"].read_text() + "\n\nNot in this table (no trained policy "
+                               "yet): " + ", ".join(method_names().get(m, m) for m in untrained) + ".\n")
+    return {**paths, "summary": summary, "ranking": rank, "rows": rows}
+
+
+def write_report(path: str | Path, source: str, seconds: float, text: str) -> Path:
+    """A Markdown report with what produced it and its wall time on top."""
+    path = Path(path)
+    path.write_text(f"Command: {source} (2-core CPU, {seconds:.0f} s). {text}")
+    return path
+
+
 def df_to_markdown(df: pd.DataFrame, digits: int = 3, index: bool = True) -> str:
     """A DataFrame as a Markdown table (no extra dependency)."""
     def fmt(v):
@@ -175,7 +225,7 @@ def _tex(text: str) -> str:
 
 def latex_table2(summary: pd.DataFrame) -> str:
     """Table II as a LaTeX tabular (booktabs): reward ± CI and IoU per map, paper values beside."""
-    names = paper_results()["method_names"]
+    names = method_names()
     maps_ = list(dict.fromkeys(summary["map"]))
     rew = summary[summary.metric == "reward"].set_index(["method", "map"])
     iou = summary[summary.metric == "final_iou"].set_index(["method", "map"])
@@ -219,7 +269,7 @@ def summarise_table1(rows: pd.DataFrame) -> pd.DataFrame:
 
 
 def _row_name(row: str) -> str:
-    names = paper_results()["method_names"]
+    names = method_names()
     method, _, rnd = row.partition(" ")
     return f"{names[method]} {rnd}" if method in names else row
 
@@ -260,7 +310,7 @@ def markdown_table1(summary: pd.DataFrame) -> str:
 
 def ranking(summary: pd.DataFrame) -> pd.DataFrame:
     """Methods by combined reward, ours beside the paper's ranking of the same methods."""
-    names = paper_results()["method_names"]
+    names = method_names()
     comb = summary[(summary.metric == "reward") & (summary["map"] == COMBINED)]
     ours = comb.sort_values("mean", ascending=False)
     paper = paper_results()["table2"]

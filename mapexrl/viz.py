@@ -203,3 +203,48 @@ def draw_trajectories(m: Map, items: Sequence[tuple[str, np.ndarray]], path: str
         axes[0, 0].legend(fontsize=7, loc="upper right")
     fig.tight_layout()
     return save(fig, path)
+
+
+def draw_training_log(log, path: str | Path, title: str, reward_label: str,
+                      decisions: bool = True) -> Path:
+    """Training curves from a run's logged scalars (:func:`mapexrl.rl.logs.training_log`): the
+    mean episode reward (last 100 episodes), one line per invocation with a dotted line where a
+    run resumed, and the entropy coefficient (SAC) or loss (PPO) beside it. ``decisions``: the
+    steps are frontier decisions (SAC) rather than moves."""
+    rew = log[log.tag == "rollout/ep_rew_mean"]
+    second = next((t for t in ("train/ent_coef", "train/entropy_loss") if (log.tag == t).any()), None)
+    fig, axes = plt.subplots(1, 2 if second else 1, figsize=(10 if second else 6, 3.5), squeeze=False)
+    ax = axes[0, 0]
+    for k, g in rew.groupby("invocation"):
+        ax.plot(g.step, g.value, "-", lw=1.5, color="C0",
+                label="mean episode reward (last 100)" if k == 0 else None)
+    for s0 in rew.groupby("invocation").step.min().iloc[1:]:
+        ax.axvline(s0, color="0.6", ls=":", lw=1)
+    ax.set_xlabel("environment steps" + (" (decisions)" if decisions else ""))
+    ax.set_ylabel(reward_label)
+    n = rew.invocation.nunique()
+    ax.set_title(title + (f" ({n} invocations: dotted = resumed)" if n > 1 else ""), fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    if second:
+        g = log[log.tag == second]
+        axes[0, 1].plot(g.step, g.value, color="C1")
+        axes[0, 1].set_xlabel("environment steps")
+        axes[0, 1].set_title(second, fontsize=9)
+        axes[0, 1].grid(alpha=0.3)
+    return save(fig, path)
+
+
+def trajectory_items(rows, map_id: str, start_index: int, methods, load_episode,
+                     names: dict[str, str]) -> list[tuple[str, np.ndarray]]:
+    """(title, trajectory) of each of ``methods`` from one start of one map, for
+    :func:`draw_trajectories`; ``rows`` need the columns method, map, start_index, key, reward
+    and final_iou, ``load_episode(key)`` returns an episode's arrays."""
+    items = []
+    for method in methods:
+        r = rows[(rows.method == method) & (rows["map"] == map_id) & (rows.start_index == start_index)]
+        if len(r):
+            r = r.iloc[0]
+            items.append((f"{names.get(method, method)}: reward {r.reward:.0f}, IoU {r.final_iou:.2f}",
+                          load_episode(r.key)["trajectory"]))
+    return items

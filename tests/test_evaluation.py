@@ -151,3 +151,16 @@ def test_held_out_tags_follow_the_map_building(tmp_path, monkeypatch):
     (tmp_path / "50015847" / "manifest.json").write_text("retrained")
     assert evaluation.weights_tags("mapex", spec, "50052750")["predictor_sha"] == a
     assert evaluation.weights_tags("mapex", spec, "50015848")["predictor_sha"] != b
+
+
+def test_episode_seeds_depend_on_map_and_start_only():
+    """A subset of the maps, or another order, leaves every episode's seed as it was."""
+    starts = {"alpha": [(1, 1), (2, 2)], "beta": [(3, 3)], "gamma": [(4, 4), (5, 5)]}
+    full = {(e.method, e.map_id, e.start_index): e.seed
+            for e in evaluation.episodes_for(["random", "nearest"], starts, seed=7)}
+    subset = evaluation.episodes_for(["random"], {"gamma": starts["gamma"], "alpha": starts["alpha"]},
+                                     seed=7)
+    assert all(full[(e.method, e.map_id, e.start_index)] == e.seed for e in subset)
+    assert full[("random", "gamma", 1)] == full[("nearest", "gamma", 1)]
+    assert len(set(full.values())) == 5  # one seed per (map, start)
+    assert evaluation.episode_seed(8, "gamma", 1) != full[("random", "gamma", 1)]

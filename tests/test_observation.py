@@ -20,6 +20,8 @@ from mapexrl.rl.checkpoints import export_policy
 from mapexrl.rl.extractor import MapEncoderExtractor
 from mapexrl.simulator import Simulator
 
+CROP = 1600  # SPEC section 6: the robot-centred crop, cells
+
 
 @pytest.mark.parametrize("shape,pose", [((40, 50), (20, 25)), ((40, 50), (0, 0)),
                                         ((40, 50), (39, 49)), ((1700, 90), (850, 3)),
@@ -31,7 +33,7 @@ def test_robot_image_matches_the_reference(rng, shape, pose):
     grid[walls] = 1.0
     img = robot_image(grid, pose)
     assert img.shape == (1, 128, 128) and img.dtype == np.uint8
-    assert np.array_equal(img, reference.robot_image(grid, pose))
+    assert np.array_equal(img, reference.robot_image(grid, pose, CROP))
 
 
 def test_robot_image_keeps_a_one_cell_wall():
@@ -39,7 +41,7 @@ def test_robot_image_keeps_a_one_cell_wall():
     grid[:, 117] = 1.0  # a wall one cell thick, 17 cells right of the robot
     img = robot_image(grid, (100, 100))
     assert (img[0, :, :] == 255).any(axis=0).sum() == 1  # one column of the image is wall
-    assert np.array_equal(img, reference.robot_image(grid, (100, 100)))
+    assert np.array_equal(img, reference.robot_image(grid, (100, 100), CROP))
 
 
 def _decisions(m, n=4):
@@ -72,7 +74,7 @@ def test_frontier_vector_follows_its_definition(small_map):
             obs, same = policy_observation(d, cfg, use_prediction)
             assert np.array_equal(obs["frontiers"], vec) and np.array_equal(same.index, slots.index)
             grid = d.mean if use_prediction else d.observed
-            assert np.array_equal(obs["map"], reference.robot_image(grid, d.pose))
+            assert np.array_equal(obs["map"], reference.robot_image(grid, d.pose, CROP))
 
 
 def test_slot_frontier_takes_the_best_valid_slot(small_map):

@@ -1,4 +1,6 @@
 import json
+from pathlib import Path
+
 import nbformat
 import pytest
 
@@ -10,7 +12,7 @@ from mapexrl.config import REPO_ROOT
 def tiny_stage(tmp_path, monkeypatch):
     """A one-cell notebook writing one output file under a temporary 'repository'."""
     nb = nbformat.v4.new_notebook()
-    p = nbformat.v4.new_code_cell('profile = "paper"\ndata_dir = None\nfrom_scratch = False')
+    p = nbformat.v4.new_code_cell('profile = "paper"\ndata = None\nfrom_scratch = False')
     p.metadata["tags"] = ["parameters"]
     nb.cells = [p, nbformat.v4.new_code_cell(
         "import pathlib, time\n"
@@ -57,19 +59,36 @@ def test_every_notebook_cell_compiles():
 
 
 def test_notebooks_match_their_sources():
-    """notebooks/src/make_*.py writes the notebooks; an edit by hand would be lost."""
+    """A notebook paired with jupytext (notebooks/jupytext.toml: ``ipynb,py:percent``) has the
+    cells of its ``.py`` twin: edit either in Jupyter (the pair is saved together) or the ``.py``
+    in an editor and run ``jupytext --sync notebooks/*.py``. The notebooks still written by a
+    script of notebooks/src/make_*.py match its output."""
+    import shutil
     import subprocess
     import sys
     import tempfile
-    import shutil
+
+    import jupytext
+    folder = REPO_ROOT / "notebooks"
+    assert (folder / "jupytext.toml").read_text().strip() == 'formats = "ipynb,py:percent"'
+    paired = sorted(p for p in folder.glob("*.py"))
+    assert {p.stem for p in paired} >= {"00_maps", "01_train_predictor", "02_train_mapexrl",
+                                        "03_train_motion_primitive", "04_evaluate",
+                                        "06_diagnostics"}
+    for py in paired:
+        text = jupytext.read(py)
+        have = nbformat.read(py.with_suffix(".ipynb"), as_version=4)
+        assert [(c.cell_type, c.source) for c in text.cells] == \
+            [(c.cell_type, c.source) for c in have.cells], f"{py.name}: run jupytext --sync {py}"
+    scripts = sorted((folder / "src").glob("make_*.py"))
     with tempfile.TemporaryDirectory() as tmp:
-        shutil.copytree(REPO_ROOT / "notebooks" / "src", f"{tmp}/notebooks/src")
-        for script in sorted((REPO_ROOT / "notebooks" / "src").glob("make_*.py")):
+        shutil.copytree(folder / "src", f"{tmp}/notebooks/src")
+        for script in scripts:
             subprocess.run([sys.executable, str(script)], cwd=tmp, check=True)
-        for nb_path in sorted((REPO_ROOT / "notebooks").glob("*.ipynb")):
-            made = nbformat.read(f"{tmp}/notebooks/{nb_path.name}", as_version=4)
-            have = nbformat.read(nb_path, as_version=4)
-            assert [c.source for c in made.cells] == [c.source for c in have.cells], nb_path.name
+        for made_path in sorted(Path(tmp, "notebooks").glob("*.ipynb")):
+            made = nbformat.read(made_path, as_version=4)
+            have = nbformat.read(folder / made_path.name, as_version=4)
+            assert [c.source for c in made.cells] == [c.source for c in have.cells], made_path.name
 
 
 def test_no_train_skips_a_training_stage_without_weights(tiny_stage, tmp_path, monkeypatch, capsys):

@@ -74,3 +74,17 @@ def gallery(items: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarra
             ax.set_yticks([])
     fig.tight_layout()
     return save(fig, path)
+
+
+def snapshot_gallery(maps_, snaps: list[dict], predictor, path: str | Path,
+                     level: float = 0.4) -> Path:
+    """:func:`gallery` of the first snapshot at coverage ``level`` of each map in ``maps_``
+    (snapshots of :func:`mapexrl.prediction.quality.test_snapshots`), predicted by ``predictor``."""
+    items = []
+    for m in maps_:
+        s = [x for x in snaps if x["map"] == m.map_id and x["level"] == level][:1]
+        if s:
+            mean, var = predictor.predict(s[0]["observed"])
+            items.append((f"{m.paper_name or m.map_id} at {100 * s[0]['coverage']:.0f} %",
+                          s[0]["observed"], mean, var, m.ground_truth))
+    return gallery(items, path)

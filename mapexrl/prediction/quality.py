@@ -27,7 +27,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from ..config import Config, EpisodeConfig
+from ..config import NEVER, Config, EpisodeConfig
 from ..grid import OCCUPIED, UNKNOWN
 from ..maps import Map
 from ..metrics import IoUMetric, coverage, dilate
@@ -43,7 +43,7 @@ def test_snapshots(maps_: Sequence[Map], starts: dict, n_starts: int = 3,
                    planners=("nearest", "random"), levels=LEVELS) -> list[dict]:
     """Observed maps at the coverage levels (see module docstring)."""
     out = []
-    cfg = Config(episode=EpisodeConfig(iou_stop=1.01))
+    cfg = Config(episode=EpisodeConfig(iou_stop=NEVER))
     for m in maps_:
         sim = Simulator(m, ObservedOnlyPredictor(), cfg)
         for i, start in enumerate(np.asarray(starts[m.map_id])[:n_starts]):

@@ -24,14 +24,15 @@ class SACFrontierPlanner(Planner):
 
     Args:
         path: the exported policy (default: the committed ``weights/policies/mapexrl/policy.pt``).
-        cfg: the configuration the observation is built with.
+        cfg: the configuration the observation is built with; None (default) = the simulator's,
+            as the environment does.
     """
 
     name = "mapexrl"
     uses_prediction = True
     use_prediction = True
 
-    def __init__(self, path: str | Path | None = None, cfg: Config = Config()):
+    def __init__(self, path: str | Path | None = None, cfg: Config | None = None):
         self.model = load_policy(path or policy_path(self.name), "sac")
         self.cfg = cfg
 

@@ -20,6 +20,7 @@ from stable_baselines3.common.monitor import Monitor
 from tqdm.auto import tqdm
 
 from ..artifacts import POLICY_FILE, POLICY_ROOT, code_version
+from ..config import Config
 from ..envs import FrontierExplorationEnv, MotionPrimitiveEnv
 from ..envs.common import resolve_maps
 from ..prediction.sets import PREDICTOR_GENERATED_SEEDS
@@ -109,15 +110,18 @@ class ProgressCallback(BaseCallback):
         self.bar.close()
 
 
-def _run_info(cfg, variant: str) -> dict:
-    return {"variant": variant, "config": asdict(cfg), "code_version": code_version(),
+def _run_info(cfg, variant: str, env_cfg: Config | None) -> dict:
+    env = {"env_config": env_cfg.to_dict()} if env_cfg is not None else {}
+    return {"variant": variant, "config": asdict(cfg), **env, "code_version": code_version(),
             "torch": torch.__version__}
 
 
-def train(algo_name: str, make_env, cfg, out_dir: Path, variant: str, progress: bool = True) -> Path:
+def train(algo_name: str, make_env, cfg, out_dir: Path, variant: str, progress: bool = True,
+          env_cfg: Config | None = None) -> Path:
     """Train ``algo_name`` ("sac" or "ppo") on ``make_env()`` into ``out_dir`` with the
-    configuration ``cfg``; resumes from the last checkpoint, returns the exported policy file
-    (``out_dir/policy.pt``; a finished run returns it at once)."""
+    configuration ``cfg`` (``env_cfg``: the environment's, recorded in ``run.json``); resumes
+    from the last checkpoint, returns the exported policy file (``out_dir/policy.pt``; a
+    finished run returns it at once)."""
 
     out_dir = Path(out_dir)
     final = out_dir / POLICY_FILE
@@ -129,7 +133,7 @@ def train(algo_name: str, make_env, cfg, out_dir: Path, variant: str, progress: 
     out_dir.mkdir(parents=True, exist_ok=True)
     ckpt = out_dir / "checkpoint"
     resuming = (ckpt / "model.zip").exists()
-    info = _run_info(cfg, variant)
+    info = _run_info(cfg, variant, env_cfg)
     if resuming and (out_dir / "run.json").exists():
         # resuming: keep what the earlier invocations recorded, note this one's code version
         info = {**json.loads((out_dir / "run.json").read_text()),
@@ -195,14 +199,16 @@ def train(algo_name: str, make_env, cfg, out_dir: Path, variant: str, progress: 
 
 
 def train_sac(out_dir: str | Path | None = None, variant: str = "mapexrl", cfg: SACConfig = SACConfig(),
-              progress: bool = True, data_dir=None) -> Path:
-    """Train MapExRL (``variant="mapexrl"``) or No-Pred (``"no_pred"``); resumable."""
+              progress: bool = True, data_dir=None, env_cfg: Config = Config()) -> Path:
+    """Train MapExRL (``variant="mapexrl"``) or No-Pred (``"no_pred"``) on episodes of
+    ``env_cfg`` (budget, N, ...); resumable."""
     if variant not in ("mapexrl", "no_pred"):
         raise ValueError(f"variant must be 'mapexrl' or 'no_pred', got {variant!r}")
     out_dir = Path(out_dir or POLICY_ROOT / variant)
     return train("sac", lambda: FrontierExplorationEnv(
         maps=training_maps(cfg, data_dir), predictor=predictor_factory(cfg.predictor),
-        use_prediction=variant == "mapexrl", data_dir=data_dir), cfg, out_dir, variant, progress)
+        use_prediction=variant == "mapexrl", cfg=env_cfg, data_dir=data_dir), cfg, out_dir, variant,
+        progress, env_cfg)
 
 
 def training_maps(cfg: SACConfig, data_dir=None):
@@ -218,9 +224,9 @@ def training_maps(cfg: SACConfig, data_dir=None):
 
 
 def train_ppo(out_dir: str | Path | None = None, cfg: PPOConfig = PPOConfig(), progress: bool = True,
-              data_dir=None) -> Path:
-    """Train the RL Motion Primitive baseline (PPO); resumable."""
+              data_dir=None, env_cfg: Config = Config()) -> Path:
+    """Train the RL Motion Primitive baseline (PPO) on episodes of ``env_cfg``; resumable."""
     out_dir = Path(out_dir or POLICY_ROOT / "motion_primitive")
     return train("ppo", lambda: MotionPrimitiveEnv(
-        maps=cfg.maps, predictor=predictor_factory(cfg.predictor), data_dir=data_dir),
-        cfg, out_dir, "motion_primitive", progress)
+        maps=cfg.maps, predictor=predictor_factory(cfg.predictor), cfg=env_cfg, data_dir=data_dir),
+        cfg, out_dir, "motion_primitive", progress, env_cfg)
