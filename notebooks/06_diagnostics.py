@@ -17,12 +17,12 @@
 #
 # Measurements behind `results/diagnostics/README.md` and the AUROC reports of `results/predictor/` (`mapexrl.diagnostics`). Not tables of the paper. The test maps are used only to measure; nothing is tuned on them.
 #
-# * the rule planners and Random on the training maps (3 starts per map), and the paired reward differences against MapEx on the training and test maps (`paired.md`, the figure);
+# * the paired reward differences against MapEx on the training and test maps (`paired.md`, the figure), from the Table II episodes and the training-map episodes of `results/diagnostics/`;
 # * what the trained MapExRL policy sees (observation statistics) and its SAC training scalars;
 # * the ensemble's errors and its uncertainty (`auroc_error_profile.md`, `auroc_scores.md`, `auroc_variants.md`), and on its training maps against the test maps (`predictor_train_vs_test`);
 # * with `train_variants=True`, the differently trained ensembles of `auroc_train_variants.md` (about 1 h on 2 cores; they are not committed, so by default the committed report stays).
 #
-# Inputs it does not rerun: the checkpoint episodes (`train_maps_ckpt*`, `test_maps_ckpt8000`) and No-Pred on the training maps (`train_maps_no_pred`), whose commands are in their folders' `command.txt`: the checkpoints are not committed.
+# Inputs it does not rerun: the training-map episodes (`train_maps`, `train_maps_no_pred`, `slot_rules_train`) and the checkpoint episodes (`train_maps_ckpt*`, `test_maps_ckpt8000`; the checkpoints are not committed), each made by the command in its folder's `command.txt`; with `rerun_training_maps=True` the training-map rows of MapEx, MapExRL, Random and the rules are run again into `train_maps` (about 5 min on 2 idle cores).
 
 # %% tags=["parameters"]
 # Parameters (papermill)
@@ -34,7 +34,8 @@ train_variants = False  # train the AUROC variant ensembles that are missing (ab
 variants_dir = None  # where they are kept (None: work/auroc)
 fig_dir = None  # folder for figures (None: the repository figures folder)
 results_dir = None  # folder for tables (None: the repository results folder)
-from_scratch = False  # rerun the training-map episodes
+rerun_training_maps = False  # run the training-map rows again (into results/diagnostics/train_maps)
+from_scratch = False  # as rerun_training_maps, from no finished episode
 
 # %%
 import json
@@ -79,15 +80,20 @@ note = tables.write_report
 train_dir = diag / "train_maps"
 if from_scratch and train_dir.exists():
     shutil.rmtree(train_dir)
-cfg = configure(starts=starts or (1 if quick else 3), data=data)
-methods = ["mapex", "mapexrl", "random", "utility_greedy", "prediction_greedy", "random_utility_top_n"]
-train_rows, wall = evaluation.run_protocol(methods, train_maps, train_dir, predictor_name, cfg, kth=train.kth,
-                                           n_jobs=jobs)
-(train_dir / "command.txt").write_text(f"notebooks/06_diagnostics.ipynb (stage 06): evaluation.run_protocol({methods}, "
-                                       f"training maps, {cfg.evaluation.starts} starts, predictor {predictor_name})\n"
-                                       f"wall time {wall:.1f} s\n")
+if rerun_training_maps or from_scratch or quick or not (train_dir / "episodes.csv").exists():
+    cfg = configure(starts=starts or (1 if quick else 3), data=data)
+    methods = ["mapex", "mapexrl", "random", "utility_greedy", "prediction_greedy", "random_utility_top_n"]
+    train_rows, wall = evaluation.run_protocol(methods, train_maps, train_dir, predictor_name, cfg, kth=train.kth,
+                                               policy_dir=REPO_ROOT / "work" / "quick" / "policies" if quick else None,
+                                               n_jobs=jobs)
+    (train_dir / "command.txt").write_text(f"notebooks/06_diagnostics.ipynb (stage 06): evaluation.run_protocol({methods}, "
+                                           f"training maps, {cfg.evaluation.starts} starts, predictor {predictor_name})\n"
+                                           f"wall time {wall:.1f} s\n")
 ckpts = {diag / f"{where}_ckpt{c}": f"ckpt{c}" for where, c in (("train_maps", 5500), ("train_maps", 8000), ("test_maps", 8000))}
-sources = {"training maps": pairs.load_episodes([train_dir, diag / "train_maps_no_pred", *list(ckpts)[:2]], ckpts),
+train_sources = [train_dir, diag / "train_maps_no_pred", *list(ckpts)[:2]]
+if "utility_greedy" not in set(pairs.load_episodes([train_dir]).get("method", [])):
+    train_sources.append(diag / "slot_rules_train")  # the rules' rows from before they were library methods
+sources = {"training maps": pairs.load_episodes(train_sources, ckpts),
            "test maps": pairs.load_episodes([eval_dir, list(ckpts)[2]], ckpts)}
 table = pairs.paired_table(sources)
 (diag / "paired.md").write_text(
@@ -161,7 +167,8 @@ else:
 
 # %%
 t = time.perf_counter()
-q, gain = predictor.train_vs_test({"test": test_maps, "train": train_maps}, ensemble, n_starts=1 if quick else 3)
+q, gain = predictor.train_vs_test({"test": test_maps, "train": train_maps}, ensemble, n_starts=1 if quick else 3,
+                                  snapshots={"test": snaps})
 q.to_csv(diag / "predictor_train_vs_test.csv", index=False)
 note(diag / "predictor_train_vs_test.md", "notebooks/06_diagnostics.ipynb, `mapexrl.diagnostics.predictor.train_vs_test`",
      time.perf_counter() - t, "IoU gain of the binarised ensemble mean over the observed map alone (the paper's IoU), "

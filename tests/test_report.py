@@ -1,7 +1,7 @@
 """The README's generated blocks: the stage-timings table built from recorded files."""
 import json
 
-import benchmarks.report as report
+from mapexrl import reports as report
 
 
 def _write(path, obj):
@@ -33,3 +33,19 @@ def test_timings_block_orders_stages_and_adds_recorded_training(tmp_path, monkey
 def test_timings_block_absent_without_timings(tmp_path, monkeypatch):
     monkeypatch.setattr(report, "REPO_ROOT", tmp_path)
     assert report.timings_block() is None
+
+
+def test_blocks_filled_in_readme_and_docs(tmp_path, monkeypatch):
+    monkeypatch.setattr(report, "REPO_ROOT", tmp_path)
+    (tmp_path / "results" / "table2").mkdir(parents=True)
+    (tmp_path / "results" / "table2" / "table2.md").write_text(
+        "**title**\n\nReward (mean)\n\n| a |\n\nIoU (mean)\n\n| b |\n")
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "README.md").write_text("x\n<!-- table2-reward:start -->\nold\n<!-- table2-reward:end -->\n")
+    (tmp_path / "docs" / "results.md").write_text("<!-- table2:start -->\n<!-- table2:end -->\n"
+                                                  "<!-- bench:start -->\nkept\n<!-- bench:end -->\n")
+    assert report.main() == 0
+    readme = (tmp_path / "README.md").read_text()
+    assert "Reward (mean)" in readme and "IoU" not in readme and "old" not in readme
+    doc = (tmp_path / "docs" / "results.md").read_text()
+    assert "IoU (mean)" in doc and "kept" in doc  # no benchmarks.json: its block is left alone

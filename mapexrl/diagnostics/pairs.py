@@ -42,6 +42,8 @@ def load_episodes(folders, relabel: dict | None = None) -> pd.DataFrame:
         if f in relabel:
             df = df.assign(method=relabel[f])
         parts.append(df.replace({"method": LEGACY_NAMES}))
+    if not parts:
+        return pd.DataFrame(columns=["method", "map", "start_index", "reward"])
     return pd.concat(parts, ignore_index=True)
 
 

@@ -234,13 +234,15 @@ def train_variant_quality(maps_, snaps, folders: dict[str, Path], committed: Ens
 
 # --- training maps versus test maps -----------------------------------------------------------
 def train_vs_test(splits: dict[str, list], ensemble: EnsemblePredictor, building: str = "50052748",
-                  n_starts: int = 3) -> tuple[pd.DataFrame, pd.DataFrame]:
+                  n_starts: int = 3, snapshots: dict | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
     """The quality protocol on the test and the training maps; on the training floors of
-    ``building`` also the ensemble that never saw it. Returns the quality rows and the table of
-    IoU gain over the observed map per coverage level, with the variance AUROC."""
+    ``building`` also the ensemble that never saw it. ``snapshots``: split -> snapshots already
+    taken (else taken here). Returns the quality rows and the table of IoU gain over the observed
+    map per coverage level, with the variance AUROC."""
     rows = []
     for split, ms in splits.items():
-        snaps = quality.test_snapshots(ms, load_eval_starts(ms), n_starts=n_starts)
+        snaps = (snapshots or {}).get(split) or quality.test_snapshots(ms, load_eval_starts(ms),
+                                                                       n_starts=n_starts)
         q = quality.evaluate_quality(ms, snaps, {"ensemble": ensemble}).assign(split=split)
         held = [m for m in ms if building_of(m.map_id) == building]
         if split == "train" and held:

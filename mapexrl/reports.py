@@ -1,17 +1,23 @@
-"""Render results/benchmarks.json and the result tables into README.md (between their markers).
+"""The generated blocks of README.md and docs/*.md: result tables and figures copied from the
+files that hold them, never typed.
 
-``python -m benchmarks.report`` — the README's numbers are copied from the JSON, never typed.
+``python -m mapexrl.reports`` rewrites every block ``<!-- name:start -->`` ... ``<!-- name:end -->``
+of those files from its source (:data:`FILE_BLOCKS`, :data:`GENERATED_BLOCKS`); a block whose
+source is missing is left as it is.
 """
 from __future__ import annotations
 
 import json
 import re
+from pathlib import Path
 
-from mapexrl.config import REPO_ROOT
+import pandas as pd
 
-START, END = "<!-- bench:start -->", "<!-- bench:end -->"
+from .config import REPO_ROOT
+from .pipeline import STAGES, stage_outputs
+from .tables import df_to_markdown
 
-#: README blocks filled from result files: marker name -> file (relative to the repository)
+#: blocks filled from result files: marker name -> file (relative to the repository)
 FILE_BLOCKS = {"table2-observed": "results/evaluation/observed/table2.md",
                "predictor-quality": "results/predictor/quality.md",
                "table2": "results/table2/table2.md",
@@ -23,9 +29,27 @@ def ranking_block() -> str | None:
     path = REPO_ROOT / "results" / "table2" / "ranking.csv"
     if not path.exists():
         return None
-    import pandas as pd
-    from mapexrl.tables import df_to_markdown
     return df_to_markdown(pd.read_csv(path), digits=0, index=False)
+
+
+def reward_block() -> str | None:
+    """Table II's reward table alone (title and reward rows of results/table2/table2.md)."""
+    path = REPO_ROOT / "results" / "table2" / "table2.md"
+    if not path.exists():
+        return None
+    text = path.read_text()
+    return text[:text.index("IoU (mean")].strip() if "IoU (mean" in text else text.strip()
+
+
+def bench_block() -> str | None:
+    """The figures of results/benchmarks.json, with their targets."""
+    path = REPO_ROOT / "results" / "benchmarks.json"
+    if not path.exists():
+        return None
+    rows = ["| figure | value | target |", "|---|---|---|"]
+    for name, fig in sorted(json.loads(path.read_text()).items()):
+        rows.append(f"| `{name}` | {fig['value']:.4g} {fig['unit']} | {fig.get('target') or ''} |")
+    return "\n".join(rows)
 
 
 def training_time_s(stage) -> float | None:
@@ -35,7 +59,6 @@ def training_time_s(stage) -> float | None:
     (``train_time_s`` summed over invocations, less ``paused_s``; older runs only have
     ``train_time_s_last_session``). None when the stage trains nothing or nothing is recorded.
     """
-    from mapexrl.pipeline import stage_outputs
     if not stage.trains:
         return None
     first = REPO_ROOT / stage_outputs(stage, "paper")[0]
@@ -62,7 +85,6 @@ def _local_only(path) -> bool:
 def timings_block() -> str | None:
     """Wall time and disk of each pipeline stage (results/notebooks/timings.json), in stage order,
     with the from-scratch training time recorded beside each training stage's weights."""
-    from mapexrl.pipeline import STAGES
     path = REPO_ROOT / "results" / "notebooks" / "timings.json"
     if not path.exists():
         return None
@@ -93,36 +115,35 @@ def timings_block() -> str | None:
     return "\n".join(rows)
 
 
-#: README blocks rendered by a function (None: leave the block as it is)
-GENERATED_BLOCKS = {"table2-ranking": ranking_block, "stage-timings": timings_block}
+#: blocks rendered by a function (None: leave the block as it is)
+GENERATED_BLOCKS = {"table2-ranking": ranking_block, "table2-reward": reward_block,
+                    "stage-timings": timings_block, "bench": bench_block}
 
 
-def table(results: dict) -> str:
-    rows = ["| figure | value | target |", "|---|---|---|"]
-    for name, fig in sorted(results.items()):
-        rows.append(f"| `{name}` | {fig['value']:.4g} {fig['unit']} | {fig.get('target') or ''} |")
-    return "\n".join(rows)
+def documents() -> list[Path]:
+    """The files with generated blocks: README.md and docs/*.md."""
+    return [REPO_ROOT / "README.md", *sorted((REPO_ROOT / "docs").glob("*.md"))]
+
+
+def fill(text: str, bodies: dict[str, str]) -> str:
+    """``text`` with each block named in ``bodies`` replaced by its body."""
+    for name, body in bodies.items():
+        start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
+        text = re.sub(re.escape(start) + ".*?" + re.escape(end),
+                      lambda _, b=body: f"{start}\n{b}\n{end}", text, flags=re.S)
+    return text
 
 
 def main() -> int:
-    results = json.loads((REPO_ROOT / "results" / "benchmarks.json").read_text())
-    readme = REPO_ROOT / "README.md"
-    text = readme.read_text()
-    block = f"{START}\n{table(results)}\n{END}"
-    if START in text:
-        text = re.sub(re.escape(START) + ".*?" + re.escape(END), lambda _: block, text, flags=re.S)
-    else:
-        text = text.replace("BENCH_TABLE", block)
     bodies = {name: (REPO_ROOT / rel).read_text().strip() for name, rel in FILE_BLOCKS.items()
               if (REPO_ROOT / rel).exists()}
     bodies.update({name: body for name, fn in GENERATED_BLOCKS.items() if (body := fn())})
-    for name, body in bodies.items():
-        start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
-        if start in text:
-            text = re.sub(re.escape(start) + ".*?" + re.escape(end),
-                          lambda _, b=body: f"{start}\n{b}\n{end}", text, flags=re.S)
-    readme.write_text(text)
-    print(table(results))
+    for doc in documents():
+        text = doc.read_text()
+        new = fill(text, bodies)
+        if new != text:
+            doc.write_text(new)
+            print(f"updated {doc.relative_to(REPO_ROOT)}")
     return 0
 
 
