@@ -116,7 +116,7 @@ def test_environment_and_agent_agree(small_map, tmp_path, variant):
         mine, _ = policy_observation(d, agent.cfg, agent.use_prediction)
         assert all(np.array_equal(obs[k], mine[k]) for k in obs)
         action, _ = agent.model.predict(obs, deterministic=True)
-        assert slot_frontier(action, env._slots) == agent.choose(d)
+        assert slot_frontier(action, env.slots) == agent.choose(d)
         obs, _, done, _, info = env.step(action)
         n += 1
     sim = Simulator(small_map, predictor(small_map))

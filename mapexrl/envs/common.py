@@ -90,4 +90,4 @@ def choose_map(env, options: dict) -> Map:
         return env.maps[env.np_random.integers(len(env.maps))]
     if isinstance(m, Map):
         return m
-    return env._by_id.get(m) or resolve_maps([m])[0]
+    return env.maps_by_id.get(m) or resolve_maps([m])[0]

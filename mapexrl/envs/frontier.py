@@ -40,7 +40,9 @@ class FrontierExplorationEnv(gym.Env):
 
     ``reset(seed=..., options={"map": id or Map, "start": (row, col)})`` takes the map and start
     from ``options``; otherwise both are drawn with the environment's seeded generator.
-    ``info`` carries the episode summary once the episode ends (``info["episode_summary"]``).
+    ``info`` carries the episode summary once the episode ends (``info["episode_summary"]``);
+    ``env.slots`` are the current decision's N slots (:class:`~mapexrl.scoring.TopN`: the frontier
+    each action index stands for).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
@@ -50,7 +52,7 @@ class FrontierExplorationEnv(gym.Env):
                  cfg: Config = Config(), data_dir=None, render_mode: str | None = None):
         self.cfg = cfg
         self.maps = resolve_maps(maps, data_dir)
-        self._by_id = {m.map_id: m for m in self.maps}
+        self.maps_by_id = {m.map_id: m for m in self.maps}
         self.predictor_spec = predictor
         self.use_prediction = use_prediction
         self.render_mode = render_mode
@@ -64,7 +66,7 @@ class FrontierExplorationEnv(gym.Env):
         self._sims: dict[str, Simulator] = {}
         self.sim: Simulator | None = None
         self.decision: Decision | None = None
-        self._slots = None
+        self.slots = None
 
     # ------------------------------------------------------------------------------------
     def _simulator(self, m: Map) -> Simulator:
@@ -75,7 +77,7 @@ class FrontierExplorationEnv(gym.Env):
         return sim
 
     def _observe(self) -> dict:
-        obs, self._slots = policy_observation(self.decision, self.cfg, self.use_prediction)
+        obs, self.slots = policy_observation(self.decision, self.cfg, self.use_prediction)
         return obs
 
     def _terminal_obs(self) -> dict:
@@ -104,7 +106,7 @@ class FrontierExplorationEnv(gym.Env):
         info = {"map": sim.map.map_id, "pose": sim.pose, "remaining_budget": sim.remaining_budget,
                 "steps": sim.steps}
         if self.decision is not None:
-            info["action_mask"] = self._slots.valid.copy()
+            info["action_mask"] = self.slots.valid.copy()
         if sim.done:
             info["episode_summary"] = sim.summary()
         return info
@@ -112,7 +114,7 @@ class FrontierExplorationEnv(gym.Env):
     def step(self, action):
         if self.sim is None or self.decision is None:
             raise RuntimeError("call reset() before step(), and again after the episode ends")
-        self.sim.drive(self.decision, slot_frontier(action, self._slots))
+        self.sim.drive(self.decision, slot_frontier(action, self.slots))
         self.decision = self.sim.decide()
         if self.decision is None:
             return self._terminal_obs(), float(self.sim.reward), True, False, self._info()

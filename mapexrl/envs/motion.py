@@ -45,7 +45,7 @@ class MotionPrimitiveEnv(gym.Env):
                  render_mode: str | None = None):
         self.cfg = cfg
         self.maps = resolve_maps(maps, data_dir)
-        self._by_id = {m.map_id: m for m in self.maps}
+        self.maps_by_id = {m.map_id: m for m in self.maps}
         self.predictor_spec = predictor
         self.render_mode = render_mode
         self.observation_space = spaces.Dict({
