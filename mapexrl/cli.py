@@ -161,7 +161,8 @@ def main(argv=None) -> int:
     p.add_argument("--maps", default="test", help="train, test, all, * or comma-separated ids")
     p.add_argument("--data", help="folder of maps in MapEx format (a user's own buildings)")
     p.add_argument("--predictor", default="observed",
-                   help="predictor used by the planners and for the IoU (observed, test_double, ...)")
+                   help="predictor used by the planners and for the IoU: " + ", ".join(registry.PREDICTORS)
+                   + ", ensemble:DIR or package.module:ClassName")
     _add_options(p, ("starts", "seed", "budget", "top_n"))
     p.add_argument("--out", help="output folder (default results/evaluation/<predictor>)")
     p.add_argument("--policy-dir", help="folder of trained policies (<dir>/<variant>/policy.pt) to "
