@@ -95,7 +95,7 @@ def test_finetuned_ensemble_loads_as_a_predictor_and_refuses_test_maps(tmp_path)
     from mapexrl.grid import new_observed_map
     from mapexrl.prediction.ensemble import EnsemblePredictor
     from mapexrl.prediction.finetune import MEMBERS, finetune_ensemble
-    from mapexrl.prediction.pretrain import generated_map
+    from mapexrl.sources import generated_map
     from mapexrl.maps import Map, split_ids
 
     cfg = PROFILES["quick"]

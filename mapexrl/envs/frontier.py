@@ -9,9 +9,9 @@ from gymnasium import spaces
 
 from ..config import Config
 from ..maps import Map
-from ..observation import IMAGE_SIZE, decision_slots, frontier_vector, robot_image
+from ..observation import IMAGE_SIZE, policy_observation, slot_frontier, terminal_observation
 from ..simulator import Decision, Simulator
-from .common import (PredictorSpec, StartSampler, choose_map, make_predictor, render_panels,
+from .common import (PredictorSpec, StartSampler, build_predictor, choose_map, render_panels,
                      resolve_maps)
 
 
@@ -30,8 +30,8 @@ class FrontierExplorationEnv(gym.Env):
     Args:
         maps: a split name (``"train"`` by default; generated stand-ins without KTH data), or a
             list of map ids / :class:`Map` objects to draw episodes from.
-        predictor: a :class:`~mapexrl.predictors.Predictor`, a factory ``Map -> Predictor``, or
-            None for the observed-only predictor.
+        predictor: a :class:`~mapexrl.predictors.Predictor`, a factory ``Map -> Predictor``, a
+            predictor name of :mod:`mapexrl.registry`, or None for the observed-only predictor.
         use_prediction: False gives the No-Pred variant (observed map in the image, prediction
             scores zeroed, slots ranked by utility score).
         cfg: the configuration.
@@ -40,7 +40,9 @@ class FrontierExplorationEnv(gym.Env):
 
     ``reset(seed=..., options={"map": id or Map, "start": (row, col)})`` takes the map and start
     from ``options``; otherwise both are drawn with the environment's seeded generator.
-    ``info`` carries the episode summary once the episode ends (``info["episode_summary"]``).
+    ``info`` carries the episode summary once the episode ends (``info["episode_summary"]``);
+    ``env.slots`` are the current decision's N slots (:class:`~mapexrl.scoring.TopN`: the frontier
+    each action index stands for).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
@@ -50,7 +52,7 @@ class FrontierExplorationEnv(gym.Env):
                  cfg: Config = Config(), data_dir=None, render_mode: str | None = None):
         self.cfg = cfg
         self.maps = resolve_maps(maps, data_dir)
-        self._by_id = {m.map_id: m for m in self.maps}
+        self.maps_by_id = {m.map_id: m for m in self.maps}
         self.predictor_spec = predictor
         self.use_prediction = use_prediction
         self.render_mode = render_mode
@@ -64,29 +66,24 @@ class FrontierExplorationEnv(gym.Env):
         self._sims: dict[str, Simulator] = {}
         self.sim: Simulator | None = None
         self.decision: Decision | None = None
-        self._slots = None
+        self.slots = None
 
     # ------------------------------------------------------------------------------------
     def _simulator(self, m: Map) -> Simulator:
         sim = self._sims.get(m.map_id)
         if sim is None:
-            sim = Simulator(m, make_predictor(self.predictor_spec, m), self.cfg)
+            sim = Simulator(m, build_predictor(self.predictor_spec, m), self.cfg)
             self._sims[m.map_id] = sim
         return sim
 
     def _observe(self) -> dict:
-        d = self.decision
-        grid = d.mean if self.use_prediction else d.observed
-        self._slots = decision_slots(d, self.cfg, self.use_prediction)
-        return {"map": robot_image(grid, d.pose),
-                "frontiers": frontier_vector(d, self.cfg, self.use_prediction)}
+        obs, self.slots = policy_observation(self.decision, self.cfg, self.use_prediction)
+        return obs
 
     def _terminal_obs(self) -> dict:
         sim = self.sim
         grid = sim.predict()[0] if self.use_prediction else sim.observed
-        vec = np.zeros(self.observation_space["frontiers"].shape, np.float32)
-        vec[-1] = sim.remaining_budget / self.cfg.episode.budget_steps
-        return {"map": robot_image(grid, sim.pose), "frontiers": vec}
+        return terminal_observation(grid, sim.pose, sim.remaining_budget, self.cfg)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -109,7 +106,7 @@ class FrontierExplorationEnv(gym.Env):
         info = {"map": sim.map.map_id, "pose": sim.pose, "remaining_budget": sim.remaining_budget,
                 "steps": sim.steps}
         if self.decision is not None:
-            info["action_mask"] = self._slots.valid.copy()
+            info["action_mask"] = self.slots.valid.copy()
         if sim.done:
             info["episode_summary"] = sim.summary()
         return info
@@ -117,10 +114,7 @@ class FrontierExplorationEnv(gym.Env):
     def step(self, action):
         if self.sim is None or self.decision is None:
             raise RuntimeError("call reset() before step(), and again after the episode ends")
-        action = np.asarray(action, dtype=np.float64).reshape(-1)
-        valid = self._slots.valid
-        slot = int(np.argmax(np.where(valid, action, -np.inf)))
-        self.sim.drive(self.decision, int(self._slots.index[slot]))
+        self.sim.drive(self.decision, slot_frontier(action, self.slots))
         self.decision = self.sim.decide()
         if self.decision is None:
             return self._terminal_obs(), float(self.sim.reward), True, False, self._info()

@@ -14,7 +14,9 @@ ensemble also drops every floor of that building.
 """
 from __future__ import annotations
 
+import argparse
 import json
+import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -23,6 +25,7 @@ import torch
 
 from ..config import REPO_ROOT
 from ..maps import Map, split_ids
+from ..sources import maps_for
 from .ffc import FFCConfig, FFCUNet
 from .pretrain import (DEFAULT_TRUNK, GeneratedCrops, PlanEntry, explore_snapshots, put_crop,
                        train_resumable)
@@ -124,8 +127,6 @@ def finetune_ensemble(maps_: list[Map], out_dir: str | Path = DEFAULT_FFC_WEIGHT
     are kept, the member in progress resumes from its checkpoint). ``maps_``: the KTH training
     maps (a test map is an error). Returns the weights folder, or None when ``max_minutes`` ended
     this call first."""
-    import time
-
     out, trunk_dir = Path(out_dir), Path(trunk_dir)
     test = set(split_ids("test"))
     bad = [m.map_id for m in maps_ if m.map_id in test]
@@ -173,10 +174,6 @@ def finetune_ensemble(maps_: list[Map], out_dir: str | Path = DEFAULT_FFC_WEIGHT
 
 
 def main(argv=None) -> int:
-    import argparse
-
-    from ..sources import maps_for
-
     p = argparse.ArgumentParser(prog="python -m mapexrl.prediction.finetune",
                                 description="Fine-tune the FFC ensemble members from the trunk "
                                             "(resumable: rerun to continue).")

@@ -23,23 +23,25 @@ gives the same weights as an uninterrupted run (same thread count).
 """
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 import torch.nn.functional as F
+from tqdm.auto import tqdm
 
 from ..config import REPO_ROOT
-from ..generator import generate_floor_plan
 from ..grid import FREE, OCCUPIED, new_observed_map
 from ..lidar import Lidar
-from ..maps import Map, map_from_raw, traversable_region
+from ..maps import Map, traversable_region
 from ..planning import cost_map, distance_field
+from ..sources import generated_map
 from .data import coarse_input, coarse_target
 from .ffc import FFCConfig, FFCUNet
 from .model import n_parameters
@@ -78,12 +80,6 @@ PROFILES = {
                             log_every=1),
     "paper": PretrainConfig(),
 }
-
-
-def generated_map(seed: int) -> Map:
-    """A generated floor plan on the simulator grid."""
-    plan = generate_floor_plan(seed)
-    return map_from_raw(plan.map_id, plan.occ_map, plan.valid_space)
 
 
 def _ground_truth_observed(m: Map) -> np.ndarray:
@@ -235,8 +231,6 @@ def train_resumable(out_dir: str | Path, make_model, cfg, make_source, desc: str
     ``max_minutes`` / ``stop_after_steps`` end this invocation early (after a checkpoint), so a
     long run is split into runs of bounded length: it then returns None, and a later call
     continues where it stopped. Returns the weights path once the last step is done."""
-    from tqdm.auto import tqdm
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     weights = out / "weights.pt"
@@ -375,8 +369,6 @@ def pretrain_trunk(out_dir: str | Path = DEFAULT_TRUNK, cfg: PretrainConfig = Pr
 
 
 def main(argv=None) -> int:
-    import argparse
-
     p = argparse.ArgumentParser(prog="python -m mapexrl.prediction.pretrain",
                                 description="Pretrain the FFC predictor trunk on generated plans "
                                             "(resumable: rerun to continue).")
@@ -393,7 +385,6 @@ def main(argv=None) -> int:
         print(export_portable_checkpoint(a.out))
         return 0
     cfg = PROFILES[a.profile]
-    from dataclasses import replace
     if a.steps is not None:
         cfg = replace(cfg, steps=a.steps)
     if a.threads is not None:
