@@ -8,6 +8,15 @@ venv="${MAPEXRL_VENV:-$root/.venv}"
 py="${PYTHON:-python3.11}"
 command -v "$py" >/dev/null 2>&1 || py=python3
 
+# The browser of tests/test_study_browser.py: Debian's chromium, installed where we may (root with
+# apt; MAPEXRL_NO_CHROMIUM=1 to skip). Instant when it is there; without it that test is skipped.
+if ! command -v chromium >/dev/null 2>&1 && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 \
+   && [ "${MAPEXRL_NO_CHROMIUM:-0}" != 1 ]; then
+  echo "[setup] installing Chromium (Debian package 'chromium') for the browser test"
+  { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; } \
+    || echo "[setup] warning: could not install chromium; tests/test_study_browser.py will be skipped" >&2
+fi
+
 stamp_of() {
   cat "$root/environment/requirements.txt" "$root/environment/lock.txt" "$root/pyproject.toml" \
     | sha256sum | cut -d' ' -f1

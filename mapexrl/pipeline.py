@@ -76,7 +76,7 @@ STAGES: tuple[Stage, ...] = (
     Stage("05_user_study", "notebooks/05_user_study.ipynb",
           outputs=("results/user_study{suffix}/table1.md", "results/user_study{suffix}/table1.csv",
                    "results/user_study{suffix}/policy_rows.csv",
-                   "figures/user_study_map4{suffix}.png", "figures/user_study_interface{suffix}.png"),
+                   "figures/user_study_map4{suffix}.png"),
           inputs=("mapexrl/data", "results/user_study/sessions", *TRAINED_WEIGHTS),
           evaluates=True),
 )

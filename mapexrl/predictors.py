@@ -8,9 +8,11 @@ variance 0. The learned ensemble (issue 4) implements the same interface.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from pathlib import Path
 
 import numpy as np
 
+from .config import REPO_ROOT
 from .grid import OCCUPIED, UNKNOWN
 
 
@@ -103,6 +105,10 @@ def ensemble(weights_dir=None) -> Predictor:
     key = str(weights_dir or DEFAULT_WEIGHTS)
     if key not in _ENSEMBLES:
         _ENSEMBLES[key] = EnsemblePredictor(key)
+        path = Path(key).resolve()
+        if path != Path(DEFAULT_WEIGHTS).resolve():  # named as its spec, e.g. in study sessions
+            _ENSEMBLES[key].name = "ensemble:" + str(
+                path.relative_to(REPO_ROOT) if path.is_relative_to(REPO_ROOT) else path)
     return _ENSEMBLES[key]
 
 

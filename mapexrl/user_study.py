@@ -8,17 +8,24 @@
   predicted mean map, the frontiers to choose from, the remaining budget and the live reward
   IoU x 1000 + B_r; :meth:`StudySession.choose` drives to a frontier and updates the maps, the
   episode ends as in the study (95 % IoU, budget spent, or no reachable frontier). A finished
-  session is saved as JSON (map, start, every choice, trajectory, reward) under
-  ``results/user_study/sessions/``; :func:`load_sessions` reads them back as Table I rows.
-* :func:`draw_study_view`: the paper's Fig. 2 (predicted map above, observed map with orange
-  frontiers below). :class:`StudyApp` wraps a session in ipywidgets for JupyterLab.
+  session is saved as JSON (map, start, predictor, every choice, trajectory, reward) under
+  ``results/user_study/sessions/`` (ignored by git: playing changes no committed file).
+* :class:`Table1Filter` / :func:`load_sessions`: which saved sessions Table I counts, and why
+  the others are left out; the notebook, the interface and the tests use the same filter.
+* :class:`StudyApp`: the session as one screen in JupyterLab (docs/user_study.md): status bar,
+  the predicted and the observed map (drawn by :mod:`mapexrl.study_view`), a click on a frontier
+  drives there (ipyevents), number buttons as a keyboard-friendly fallback, a confirmed "stop
+  here", an end screen. :func:`warm_up` runs the predictor and the compiled kernels first, so
+  that the first click is as quick as the others.
 * :func:`study_episodes` / :func:`table1_rows`: MapEx or MapExRL on the study starts through
   the evaluation runner, scored with the study reward.
 """
 from __future__ import annotations
 
 import json
+import secrets
 import time
+from dataclasses import dataclass
 from datetime import datetime, timezone
 from importlib import resources
 from pathlib import Path
@@ -96,7 +103,8 @@ class StudySession:
 
     Args:
         m: the map.
-        predictor: the ensemble (or any :class:`~mapexrl.predictors.Predictor`).
+        predictor: the ensemble (or any :class:`~mapexrl.predictors.Predictor`); its ``name``
+            is recorded with the session (Table I counts the sessions of its predictor).
         start: (row, col) start cell.
         round_: study round (1, 2 or 3), recorded with the session.
         participant: a name or code, recorded with the session.
@@ -112,9 +120,9 @@ class StudySession:
         self.map_label = map_label or m.paper_name or m.map_id
         self.round = int(round_)
         self.participant = str(participant)
-        #: recorded with the session (give the spec, e.g. "ensemble", so that Table I can tell
-        #: sessions played with different predictors apart)
-        self.predictor_name = predictor_name or type(predictor).__name__
+        #: recorded with the session, so that Table I can tell sessions played with different
+        #: predictors apart: the predictor's own name (e.g. "ensemble", "ensemble:DIR")
+        self.predictor_name = predictor_name or getattr(predictor, "name", type(predictor).__name__)
         self.sim = Simulator(m, predictor, cfg)
         self.sim.reset(start)
         self.choices: list[dict] = []
@@ -170,9 +178,10 @@ class StudySession:
         return self.iou * 1000.0 + self.remaining_budget
 
     # --- what the person does -------------------------------------------------------------
-    def choose(self, i: int) -> str:
+    def choose(self, i: int, on_drive=None) -> str:
         """Drive to frontier ``i`` (0..K-1 as in :attr:`frontiers`); the maps update; returns why
-        the drive ended."""
+        the drive ended. ``on_drive(reason)`` is called after the drive, before the next
+        prediction (the interface shows the observed map then)."""
         if self.done:
             raise RuntimeError("the episode has ended; start a new session")
         cand = self.candidates
@@ -187,6 +196,8 @@ class StudySession:
         reason = self.sim.drive(self.decision, k)
         entry["drive"] = reason
         self.choices.append(entry)
+        if on_drive is not None:
+            on_drive(reason)
         self.decision = self.sim.decide()
         return reason
 
@@ -242,45 +253,89 @@ class StudySession:
         return path
 
 
+@dataclass(frozen=True)
+class Table1Filter:
+    """Which finished sessions Table I counts. A field left None accepts anything.
+
+    Attributes:
+        maps_: {map id: label} of the study maps of the run.
+        predictor: the predictor's name (as recorded by :class:`StudySession`).
+        starts: the start sets, as from :func:`load_study_starts`.
+        budget: the episode budget (steps).
+    """
+
+    maps_: dict | None = None
+    predictor: str | None = None
+    starts: dict | None = None
+    budget: int | None = None
+
+    def why_not(self, rec: dict) -> str | None:
+        """Why the session record ``rec`` is left out of Table I; None when it counts."""
+        if not rec.get("done"):
+            return "not finished"
+        if rec.get("stopped") or rec.get("end_reason") == "stopped":
+            return "stopped by the person"
+        if self.maps_ is not None and rec["map"] not in self.maps_:
+            return "not a study map of this run"
+        if self.predictor is not None and rec.get("predictor") != self.predictor:
+            return f"played with another predictor ({rec.get('predictor')!r}, Table I uses {self.predictor!r})"
+        if self.budget is not None and int(rec.get("budget", -1)) != self.budget:
+            return f"another budget ({rec.get('budget')}, Table I uses {self.budget})"
+        if self.starts is not None and tuple(rec["start"]) not in {
+                tuple(map(int, c)) for c in self.starts[ROUND_SET[int(rec["round"])]].get(rec["map"], [])}:
+            return "the start is not in the round's start set"
+        return None
+
+    def label(self, rec: dict) -> str:
+        """Table I's label of the session's map."""
+        return self.maps_[rec["map"]] if self.maps_ is not None else rec["map_label"]
+
+
+def table1_filter(smaps: Sequence[tuple[Map, str]], predictor: str = "ensemble",
+                  groups: int = GROUPS, cfg: Config = Config()) -> Table1Filter:
+    """The filter of Table I for the study maps ``smaps`` ((map, label) as from
+    :func:`study_maps`), the predictor named ``predictor`` and ``groups`` starts per set."""
+    return Table1Filter({m.map_id: label for m, label in smaps}, predictor,
+                        load_study_starts([m for m, _ in smaps], groups=groups),
+                        cfg.episode.budget_steps)
+
+
+def _read_session(path: Path) -> dict:
+    try:
+        rec = json.loads(path.read_text())
+        int(rec["round"]), rec["map"], rec["start"]  # the fields every filter reads
+        return rec
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{path}: not a study session file ({exc})") from None
+
+
 def load_sessions(folder: str | Path = SESSIONS_DIR, maps_: dict[str, str] | None = None,
                   predictor: str | None = None, starts: dict | None = None,
-                  budget: int | None = None, report: bool = False):
+                  budget: int | None = None, report: bool = False,
+                  table1: Table1Filter | None = None):
     """Finished sessions under ``folder`` as Table I rows (row = "Human (ours) R<round>").
 
-    Left out: sessions the person stopped, and, when given, sessions on maps other than
-    ``maps_`` ({map id: label}), with another predictor or budget, or from a start that is not in
-    that round's start set (``starts`` as from :func:`load_study_starts`). With ``report``,
-    prints how many were left out and why.
+    Left out (see :meth:`Table1Filter.why_not`): unfinished sessions, sessions the person
+    stopped, and those the filter rejects: ``table1``, else one made of ``maps_`` ({map id:
+    label}), ``predictor``, ``starts`` (as from :func:`load_study_starts`) and ``budget``. With
+    ``report``, prints how many were left out and why.
     """
     import pandas as pd
+    filt = table1 or Table1Filter(maps_, predictor, starts, budget)
     rows, skipped = [], {}
     for p in sorted(Path(folder).glob("*.json")) if Path(folder).is_dir() else []:
+        rec = _read_session(p)
+        why = filt.why_not(rec)
+        if why:
+            skipped[why] = skipped.get(why, 0) + 1
+            continue
         try:
-            rec = json.loads(p.read_text())
-            rnd = int(rec["round"])
-            why = None
-            if not rec.get("done"):
-                why = "not finished"
-            elif rec.get("stopped") or rec.get("end_reason") == "stopped":
-                why = "stopped by the person"
-            elif maps_ is not None and rec["map"] not in maps_:
-                why = "not a study map of this run"
-            elif predictor is not None and rec.get("predictor") != predictor:
-                why = "another predictor"
-            elif budget is not None and int(rec.get("budget", -1)) != budget:
-                why = "another budget"
-            elif starts is not None and tuple(rec["start"]) not in {
-                    tuple(map(int, c)) for c in starts[ROUND_SET[rnd]].get(rec["map"], [])}:
-                why = "start not in the round's start set"
-            if why:
-                skipped[why] = skipped.get(why, 0) + 1
-                continue
-            label = maps_[rec["map"]] if maps_ is not None else rec["map_label"]
-            rows.append({"row": f"Human (ours) R{rnd}", "map": label, "map_id": rec["map"],
-                         "reward_user_study": float(rec["reward_user_study"]),
-                         "participant": rec.get("participant", ""), "file": p.name})
-        except (ValueError, KeyError, TypeError) as exc:
+            reward = float(rec["reward_user_study"])
+        except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"{p}: not a study session file ({exc})") from None
+        rows.append({"row": f"Human (ours) R{int(rec['round'])}", "map": filt.label(rec),
+                     "map_id": rec["map"], "reward_user_study": reward,
+                     "participant": rec.get("participant", ""), "file": p.name})
     if report and skipped:
         print("sessions left out: " + ", ".join(f"{n} ({why})" for why, n in skipped.items()))
     return pd.DataFrame(rows, columns=["row", "map", "map_id", "reward_user_study", "participant",
@@ -314,117 +369,297 @@ def table1_rows(rows, set_name: str, labels: dict[str, str]):
     return out.reset_index(drop=True)
 
 
-# --- drawing and the widget -----------------------------------------------------------------
-def draw_study_view(session: StudySession, path: str | Path | None = None, width_in: float = 7.0):
-    """The study screen (paper Fig. 2): predicted mean map above, observed map with the robot's
-    path and the numbered orange frontiers below, budget and reward in the title."""
-    from . import viz
-    import matplotlib.pyplot as plt
+# --- the playable interface -----------------------------------------------------------------
+#: why an episode ended, as the person reads it
+END_TEXT = {"iou": "the predicted map reached {iou_stop:.0%} IoU", "budget": "the budget is spent",
+            "no_frontier": "no reachable frontier is left", "stopped": "you stopped it"}
 
+
+def warm_up(session: StudySession) -> float:
+    """Run the predictor and every compiled kernel of a decision and a drive once, on a
+    throwaway copy of the session's start, and draw a map once, so that the person's first click
+    is as quick as the later ones (the first network runs and kernel loads take seconds).
+    Returns the seconds it took."""
+    from . import study_view as view
+    t = time.perf_counter()
+    sim = Simulator(session.map, session.sim.predictor, session.sim.cfg)
+    sim.reset(session.sim.start)
+    d = sim.decide()
+    if d is not None and d.candidate.any():
+        k = int(np.flatnonzero(d.candidate)[0])
+        _ = d.path_m
+        sim.drive(d, k)
+        sim.decide()
+    for _ in range(2):  # the network's first runs on a map size are slow; a few settle it
+        session.sim.predictor.predict(session.observed)
+    view.map_html(view.observed_rgb(session.observed), view.fit_layout(session.map.shape),
+                  frontiers=session.frontiers[:1])
+    return time.perf_counter() - t
+
+
+def _protocol_filter(session: StudySession) -> Table1Filter:
+    """Table I's filter for a session played outside notebook 05 (e.g. the README snippet):
+    the paper profile's predictor and budget, the session's map if it is a study map."""
+    study_labels = {label for _, label in STUDY_MAPS}
     m = session.map
-    h, w = m.size_m
-    fig, axes = plt.subplots(2, 1, figsize=(width_in, width_in * 2 * h / w + 0.9))
-    axes[0].imshow(1.0 - session.mean, cmap="gray", vmin=0, vmax=1, extent=(0, w, h, 0),
-                   interpolation="nearest")
-    axes[0].set_title("predicted map (ensemble mean)", fontsize=9)
-    axes[0].set_xticks([])
-    axes[0].set_yticks([])
-    f = session.frontiers
-    viz.draw_episode(axes[1], session.observed, trajectory=session.sim.log.trajectory,
-                     frontiers=f, resolution_m=m.resolution_m,
-                     title="observed map: choose the next frontier (orange)")
-    for i, (r, c) in enumerate(f):
-        axes[1].annotate(str(i), ((c + 0.5) * m.resolution_m, (r + 0.5) * m.resolution_m),
-                         xytext=(3, 3), textcoords="offset points", fontsize=7, color="darkorange",
-                         weight="bold")
-    state = "episode over" + (f" ({session.sim.end_reason})" if session.done else "") \
-        if session.done else f"{len(f)} frontiers"
-    fig.suptitle(f"{session.map_label}, round {session.round}: budget left "
-                 f"{session.remaining_budget} / {session.sim.cfg.episode.budget_steps}, IoU "
-                 f"{session.iou:.3f}, reward {session.reward:.0f}; {state}", fontsize=9)
-    fig.tight_layout()
-    if path is not None:
-        viz.save(fig, path)
-    return fig
+    maps_ = {m.map_id: session.map_label} if session.map_label in study_labels else {}
+    return Table1Filter(maps_, "ensemble", load_study_starts([m]), Config().episode.budget_steps)
 
 
 class StudyApp:
-    """The study interface in JupyterLab: ``StudyApp(session).widget`` shows the two maps, one
-    button per numbered frontier, the budget and the reward; the session is saved when it ends.
+    """The study interface in JupyterLab: ``StudyApp(session).widget`` is one screen that fits
+    1280 x 720: the status bar (map, round, budget, IoU, the reward and its formula, what to do
+    now) with the messages beside it, the predicted and the observed map side by side (or
+    stacked for long maps), a click on a numbered frontier of the observed map drives there,
+    number buttons below as a keyboard-friendly fallback. The finished session is saved and
+    the screen says whether Table I counts it.
+
+    Args:
+        session: the episode to play.
+        sessions_dir: where the finished session is saved (git ignores the default).
+        table1: the filter of Table I that the end screen checks the session against (default:
+            the paper profile's, as notebook 05 applies it).
+        screen: the browser window (px) the layout is made for.
+        warm: run :func:`warm_up` first.
     """
 
-    def __init__(self, session: StudySession, sessions_dir: str | Path = SESSIONS_DIR):
+    def __init__(self, session: StudySession, sessions_dir: str | Path = SESSIONS_DIR,
+                 table1: Table1Filter | None = None, screen: tuple[int, int] | None = None,
+                 warm: bool = True):
         import ipywidgets as W
+        from ipyevents import Event
+        from . import study_view as view
         self.session = session
         self.sessions_dir = Path(sessions_dir)
-        self.image = W.Image(format="png")
-        self.status = W.HTML()
-        self.buttons = W.HBox(layout=W.Layout(flex_flow="row wrap"))
-        stop = W.Button(description="stop here", button_style="warning")
-        stop.on_click(lambda _: self._stop())
-        self.message = W.HTML()
-        self.widget = W.VBox([self.status, self.image, W.Label("next frontier:"), self.buttons, stop,
-                              self.message])
+        self.table1 = table1
+        self.view = view
+        self.layout = view.fit_layout(session.map.shape, screen or view.SCREEN)
+        self.warm_s = warm_up(session) if warm else 0.0
+        #: kernel-side seconds from a click to the redrawn screen, one per choice
+        self.timings: list[float] = []
+        self.uid = "mx" + secrets.token_hex(4)
         self._busy = False
+        self._message = ""
+        self._counted: str = ""
+
+        self.status = W.HTML(layout=W.Layout(flex="1 1 480px", min_width="0"))
+        self.message = W.HTML(layout=W.Layout(flex="1 1 340px", min_width="0"))
+        self.stop = W.Button(description="Stop here…", tooltip="end this episode now (asks first)",
+                             layout=W.Layout(width="150px"))
+        self.stop.add_class("mx-stop")
+        self.stop.on_click(lambda _: self._ask_stop())
+        yes = W.Button(description="Yes, stop", button_style="danger", layout=W.Layout(width="100px"))
+        no = W.Button(description="Keep playing", layout=W.Layout(width="110px"))
+        yes.on_click(lambda _: self._stop())
+        no.on_click(lambda _: self._cancel_stop())
+        self.confirm = W.VBox([W.HTML("<b>Stop now?</b> The session is saved<br>but not counted in "
+                                      "Table I."), W.HBox([yes, no])],
+                              layout=W.Layout(display="none"))
+        self.confirm_yes, self.confirm_no = yes, no
+        self.predicted = W.HTML()
+        self.observed_map = W.HTML()
+        self.events = Event(source=self.observed_map, watched_events=["click"])
+        self.events.on_dom_event(self._on_click)
+        self.buttons = W.HBox(layout=W.Layout(flex_flow="row wrap"))
+        self.caption = W.HTML("<div class='mx-cap'>What the robot has seen: click a frontier</div>")
+        panel = W.Layout(flex=f"0 1 {self.layout.width}px", min_width="0")
+        pred_box = W.VBox([W.HTML("<div class='mx-cap'>Predicted map (mean of the ensemble)</div>"),
+                           self.predicted], layout=panel)
+        obs_box = W.VBox([self.caption, self.observed_map], layout=panel)
+        maps = (W.HBox if self.layout.side_by_side else W.VBox)(
+            [pred_box, obs_box])
+        maps.add_class("mx-maps")
+        top = W.HBox([self.status, self.message, W.VBox([self.stop, self.confirm])],
+                     layout=W.Layout(align_items="flex-start"))
+        top.add_class("mx-top")
+        self.number_row = W.HBox([W.HTML("or choose by number:&nbsp;"), self.buttons],
+                                 layout=W.Layout(align_items="center"))
+        self.widget = W.VBox([top, maps, self.number_row])
+        self.widget.add_class("mx-app")
+        self.widget.add_class(self.uid)
         self._refresh()
 
-    def _png(self) -> bytes:
-        import io
-        import matplotlib.pyplot as plt
-        fig = draw_study_view(self.session)
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=90)
-        plt.close(fig)
-        return buf.getvalue()
+    # --- drawing ----------------------------------------------------------------------------
+    def _tooltips(self) -> tuple[list[str], list[int]]:
+        """Tooltip text and estimated budget steps of each frontier on offer."""
+        s = self.session
+        d = s.decision
+        step_m = s.sim.cfg.planning.cells_per_step * s.map.resolution_m
+        tips, steps = [], []
+        for j, k in enumerate(s.candidates):
+            dist = float(d.path_m[k])
+            n = int(np.ceil(dist / step_m)) if np.isfinite(dist) else -1
+            steps.append(n)
+            tips.append(f"Frontier {j + 1}: about {dist:.0f} m along the planned path, "
+                        f"about {n} steps of budget. The plan goes through unseen space: "
+                        f"a wall found on the way can make it longer or unreachable.")
+        return tips, steps
+
+    def _status_html(self, state: str, pill: str) -> str:
+        s = self.session
+        budget = s.sim.cfg.episode.budget_steps
+        who = f" · {s.participant}" if s.participant != "anonymous" else ""
+        reward_word = "Final reward" if s.done else "Reward now"
+        return (f"<div class='mx-status' data-state='{state}' data-choices='{len(s.choices)}' "
+                f"data-budget='{s.remaining_budget}' style='font-size:14px;line-height:1.5'>"
+                f"<div style='font-size:16px;font-weight:600'>{s.map_label} · round {s.round}{who}</div>"
+                f"<div>Budget left <b>{s.remaining_budget}</b> / {budget} steps "
+                f"<progress value='{s.remaining_budget}' max='{budget}' style='width:90px;"
+                f"vertical-align:middle'></progress> · IoU <b>{s.iou:.3f}</b> · decision "
+                f"{len(s.choices) + (0 if s.done else 1)}</div>"
+                f"<div>{reward_word} <b>{s.reward:.0f}</b> = IoU × 1000 + budget left "
+                f"<span style='color:#555'>(each step costs 1; a move pays off when the IoU gains "
+                f"more)</span></div>"
+                f"<div class='mx-pill' style='margin-top:3px;padding:2px 8px;border-radius:4px;"
+                f"background:{'#e3f2fd' if state != 'over' else '#fff3e0'};display:inline-block'>"
+                f"{pill}</div></div>")
 
     def _refresh(self) -> None:
-        import ipywidgets as W
-        s = self.session
-        self.image.value = self._png()
+        view, s = self.view, self.session
+        self.predicted.value = view.map_html(view.mean_rgb(s.mean), self.layout,
+                                             trajectory=s.sim.log.trajectory, css_class="mx-pred")
         if s.done:
-            if s.saved_to is None:
-                s.save(self.sessions_dir)
-            self.buttons.children = ()
-            if s.stopped:
-                self.status.value = (f"<b>Stopped</b>: saved to {s.saved_to}, not counted in "
-                                     f"Table I")
-                return
-            self.status.value = (f"<b>Episode over</b> ({s.sim.end_reason}): reward "
-                                 f"<b>{s.reward:.0f}</b> (IoU {s.iou:.3f} x 1000 + budget left "
-                                 f"{s.remaining_budget}); saved to {s.saved_to}")
+            self._finish()
             return
-        self.status.value = (f"budget left <b>{s.remaining_budget}</b>, IoU {s.iou:.3f}, reward now "
-                             f"<b>{s.reward:.0f}</b>")
+        tips, steps = self._tooltips()
+        d = s.decision
+        fcells = np.isin(d.frontiers.labels, s.candidates + 1)
+        prefix = f"{self.uid}-{len(s.choices)}"
+        html = view.map_html(view.observed_rgb(s.observed, fcells), self.layout,
+                             trajectory=s.sim.log.trajectory, frontiers=s.frontiers, tooltips=tips,
+                             id_prefix=prefix, css_class="mx-obs")
+        for k, n in enumerate(steps):  # the estimated cost, for people and for the browser test
+            html = html.replace(f'data-frontier="{k}"', f'data-frontier="{k}" data-steps="{n}"', 1)
+        self.observed_map.value = view.style_css(self.uid, len(steps)) + html
+        self.status.value = self._status_html(
+            "ready", "Your turn: click an orange frontier on the map of what the robot has seen "
+                     "(or its number below).")
+        self.message.value = self._message_html()
         buttons = []
-        n = len(s.choices)
-        for i in range(len(s.frontiers)):
-            b = W.Button(description=str(i), layout=W.Layout(width="42px"),
-                         style={"button_color": "orange"})
-            # a click belongs to the decision it was shown for: queued clicks are ignored
-            b.on_click(lambda _, i=i, n=n: self._choose(i, n))
+        for k, tip in enumerate(tips):
+            b = _number_button(str(k + 1), tip)
+            b.add_class(f"mx-b{k}")
+            b.on_click(lambda _, k=k, n=len(s.choices): self.choose(k, n))
             buttons.append(b)
         self.buttons.children = tuple(buttons)
+        self.stop.disabled = False
 
-    def _choose(self, i: int, n_choices: int | None = None) -> None:
-        if self._busy or (n_choices is not None and n_choices != len(self.session.choices)):
+    def _message_html(self) -> str:
+        tip = ("<span style='color:#555'>Point at a frontier to see how far it is. The episode "
+               "ends at {:.0%} IoU, when the budget is spent or when no frontier is left. Hide the "
+               "file browser (Ctrl+B) for full-size maps.</span>").format(
+                   self.session.sim.cfg.episode.iou_stop)
+        return (f"<div class='mx-message' style='font-size:14px;line-height:1.4'>"
+                f"{self._message or tip}</div>"
+                f"<div style='margin-top:4px'>{self.view.legend_html()}</div>")
+
+    def _finish(self) -> None:
+        s = self.session
+        if s.saved_to is None:
+            s.save(self.sessions_dir)
+            why = (self.table1 or _protocol_filter(s)).why_not(s.record())
+            row = f"Human (ours) R{s.round}, {s.map_label}"
+            self._counted = (f"It counts in Table I (row {row}); run notebook 05 again to see it."
+                             if why is None else f"It is not counted in Table I: {why}.")
+        reason = END_TEXT.get(s.sim.end_reason, s.sim.end_reason or "").format(
+            iou_stop=s.sim.cfg.episode.iou_stop)
+        self.observed_map.value = self.view.style_css(self.uid, 0) + self.view.map_html(
+            self.view.observed_rgb(s.observed), self.layout, trajectory=s.sim.log.trajectory,
+            css_class="mx-obs mx-over")
+        if s.stopped:
+            pill = "<b>Episode over</b>: you stopped it. A stopped session does not count."
+        else:
+            pill = (f"<b>Episode over</b>: {reason}. Final reward <b>{s.reward:.0f}</b> = IoU "
+                    f"{s.iou:.3f} × 1000 + {s.remaining_budget} budget left.")
+        self.status.value = self._status_html("over", pill)
+        try:
+            shown = s.saved_to.relative_to(REPO_ROOT)
+        except ValueError:
+            shown = s.saved_to
+        self._message = (f"{self._message}<br>" if self._message else "") + \
+            f"Saved as <code>{shown}</code>. {self._counted}"
+        self.message.value = self._message_html()
+        for b in self.buttons.children:
+            b.disabled = True
+        self.stop.disabled = True
+        self.confirm.layout.display = "none"
+        self.caption.value = "<div class='mx-cap'>What the robot has seen</div>"
+        self.number_row.layout.display = "none"
+
+    # --- what the person does ---------------------------------------------------------------
+    def _on_click(self, event: dict) -> None:
+        """A click on the observed map: the element ids name the decision and the frontier."""
+        target = (event.get("target") or {}).get("id") or ""
+        parts = target.split("-")
+        if len(parts) == 4 and parts[0] == self.uid:
+            self.choose(int(parts[2]), int(parts[1]))
+        elif not (self._busy or self.session.done):
+            self._message = "Click on an orange frontier (its dot or its number) to drive there."
+            self.message.value = self._message_html()
+
+    def choose(self, k: int, n_choices: int | None = None) -> None:
+        """Drive to frontier ``k`` (0-based; shown as k + 1). A click that belongs to an earlier
+        decision (``n_choices`` choices made when it was shown), one during a drive and one
+        after the end are ignored."""
+        s = self.session
+        if self._busy or s.done or (n_choices is not None and n_choices != len(s.choices)):
             return
         self._busy = True
+        t = time.perf_counter()
         try:
+            self.widget.add_class("mx-busy")
             for b in self.buttons.children:
                 b.disabled = True
-            reason = self.session.choose(i)
-            self.message.value = ("" if reason == "reached" else
-                                  f"the drive to frontier {i} ended: {reason}")
+            self.stop.disabled = True
+            self.status.value = self._status_html(
+                "busy", f"<span class='mx-spinner'></span> Driving to frontier {k + 1}…")
+            before = s.remaining_budget
+            reason = s.choose(k, on_drive=lambda _: self._show_drive(k))
+            used = before - s.remaining_budget
+            self._message = {
+                "reached": f"Reached frontier {k + 1} ({used} steps).",
+                "unreachable": (f"Frontier {k + 1} could not be reached: a wall the robot had not "
+                                f"seen blocks the way. The attempt used {used} steps."),
+            }.get(reason, f"The episode ended on the way to frontier {k + 1} ({used} steps).")
             self._refresh()
         except Exception as exc:  # shown in the interface, not lost in the widget log
-            self.message.value = f"<span style='color:red'>error: {type(exc).__name__}: {exc}</span>"
+            self._message = (f"<span style='color:#b71c1c'>Something went wrong: {exc}. The "
+                             f"choices so far are kept; try another frontier.</span>")
+            self.message.value = self._message_html()
         finally:
+            self.timings.append(time.perf_counter() - t)
             self._busy = False
+            self.widget.remove_class("mx-busy")
+
+    def _show_drive(self, k: int) -> None:
+        """The observed map right after the drive, while the network predicts the next map."""
+        view, s = self.view, self.session
+        self.observed_map.value = view.style_css(self.uid, 0) + view.map_html(
+            view.observed_rgb(s.observed), self.layout, trajectory=s.sim.log.trajectory,
+            css_class="mx-obs")
+        self.status.value = self._status_html(
+            "busy", f"<span class='mx-spinner'></span> Arrived near frontier {k + 1}; predicting "
+                    f"the map…")
+
+    def _ask_stop(self) -> None:
+        if not self.session.done:
+            self.confirm.layout.display = "flex"
+            self.stop.disabled = True
+
+    def _cancel_stop(self) -> None:
+        self.confirm.layout.display = "none"
+        self.stop.disabled = self.session.done
 
     def _stop(self) -> None:
-        try:
-            if not self.session.done:
-                self.session.give_up()
-            self._refresh()
-        except Exception as exc:
-            self.message.value = f"<span style='color:red'>error: {type(exc).__name__}: {exc}</span>"
+        if self._busy or self.session.done:
+            return
+        self.session.give_up()
+        self._message = "You stopped the episode."
+        self._refresh()
+
+
+def _number_button(text: str, tooltip: str):
+    """A number button of the fallback row."""
+    import ipywidgets as W
+    return W.Button(description=text, tooltip=tooltip, layout=W.Layout(width="40px"),
+                    style={"button_color": "#ffb74d", "font_weight": "bold"})

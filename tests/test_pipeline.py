@@ -67,6 +67,8 @@ def test_notebooks_match_their_sources():
         for script in sorted((REPO_ROOT / "notebooks" / "src").glob("make_*.py")):
             subprocess.run([sys.executable, str(script)], cwd=tmp, check=True)
         for nb_path in sorted((REPO_ROOT / "notebooks").glob("*.ipynb")):
+            if nb_path.with_suffix(".py").exists():  # paired with jupytext: tests/test_user_study.py
+                continue
             made = nbformat.read(f"{tmp}/notebooks/{nb_path.name}", as_version=4)
             have = nbformat.read(nb_path, as_version=4)
             assert [c.source for c in made.cells] == [c.source for c in have.cells], nb_path.name

@@ -137,34 +137,160 @@ def test_study_episodes_and_table1_rows():
     assert s.loc[("mapex R3", "Map 4")]["paper_mean"] == 875
 
 
-def test_study_view_figure(tmp_path):
+def test_predictor_name_is_recorded_from_the_predictor():
+    m, start = corridor_map()
+    s = us.StudySession(m, ObservedOnlyPredictor(), start)
+    assert s.record()["predictor"] == "observed"
+    assert _session(predictor_name="given").record()["predictor"] == "given"
+
+
+def test_readme_snippet_sessions_are_counted_with_the_paper_predictor(tmp_path):
+    """The README snippet passes no predictor name: the ensemble names itself as the paper
+    profile's Table I expects; an ensemble of another folder is named after that folder."""
+    from mapexrl.pipeline import profile_setup
+    from mapexrl.prediction.ensemble import DEFAULT_WEIGHTS
+    from mapexrl.predictors import ensemble, make_predictor
+    m, start = corridor_map()
+    assert make_predictor("ensemble", m).name == profile_setup("paper").pred_label == "ensemble"
+    import shutil
+    other = shutil.copytree(DEFAULT_WEIGHTS, tmp_path / "other_weights")
+    assert ensemble(other).name == f"ensemble:{other.resolve()}"
+    rec = {"done": True, "stopped": False, "end_reason": "budget", "round": 1, "map": m.map_id,
+           "map_label": "Map 1", "start": list(start), "budget": 500,
+           "predictor": make_predictor("ensemble", m).name}
+    filt = us.Table1Filter({m.map_id: "Map 1"}, profile_setup("paper").pred_label,
+                           {"rounds_1_2": {m.map_id: [list(start)]}, "round_3": {}}, 500)
+    assert filt.why_not(rec) is None
+    assert "another predictor" in filt.why_not({**rec, "predictor": "EnsemblePredictor"})
+    assert "start" in filt.why_not({**rec, "round": 3})
+    assert filt.why_not({**rec, "stopped": True}) == "stopped by the person"
+
+
+# --- the screen --------------------------------------------------------------------------------
+def test_layout_fits_the_screen_side_by_side_or_stacked():
+    from mapexrl import study_view as view
+    for shape in ((326, 428), (211, 1354), (301, 1029), (60, 600), (900, 300)):
+        lay = view.fit_layout(shape)
+        w = 2 * lay.width + view.GAP if lay.side_by_side else lay.width
+        h = lay.height if lay.side_by_side else 2 * lay.height + view.GAP + 24
+        assert w <= view.SCREEN[0] - view.CHROME[0] + 1
+        assert h <= view.SCREEN[1] - view.CHROME[1] - view.APP_ROWS_H + 1
+        assert abs(lay.width / lay.height - shape[1] / shape[0]) < 0.05 * shape[1] / shape[0]
+    assert view.fit_layout((326, 428)).side_by_side  # Map 1: side by side
+    assert not view.fit_layout((211, 1354)).side_by_side  # Map 2, long: stacked
+
+
+def test_labels_do_not_collide_and_stay_inside(rng):
+    from mapexrl import study_view as view
+    w, h = 500, 300
+    pts = np.stack([rng.uniform(20, w - 20, 25), rng.uniform(20, h - 20, 25)], axis=1)
+    sizes = [view.badge_size(str(k + 1)) for k in range(len(pts))]
+    boxes = view.place_labels(pts, sizes, w, h)
+    assert all(0 <= b[0] and 0 <= b[1] and b[2] <= w and b[3] <= h for b in boxes)
+    markers = [(x - view.DOT_R, y - view.DOT_R, x + view.DOT_R, y + view.DOT_R) for x, y in pts]
+    for i, a in enumerate(boxes):
+        for j, b in enumerate(boxes):
+            if i < j:
+                assert view._overlap(a, b) == 0, (i, j)
+            if i != j:
+                assert view._overlap(a, markers[j]) == 0, (i, j)
+    # walls: a badge beside a vertical wall goes to the free side
+    walls = np.zeros((h, w), bool)
+    walls[:, 260:] = True
+    (box,) = view.place_labels(np.array([[250.0, 150.0]]), [view.badge_size("1")], w, h, walls)
+    assert box[2] <= 260
+
+
+def test_map_panel_numbers_frontiers_readably():
+    from mapexrl import study_view as view
     s = _session()
-    s.choose(0)
-    path = tmp_path / "view.png"
-    us.draw_study_view(s, path)
-    assert path.stat().st_size > 10_000
+    lay = view.fit_layout(s.map.shape)
+    html = view.map_html(view.observed_rgb(s.observed), lay, trajectory=s.sim.log.trajectory,
+                         frontiers=s.frontiers, id_prefix="mxtest-0")
+    assert view.LABEL_PX >= 12 and f'font-size="{view.LABEL_PX}px"' in html
+    for k in range(len(s.frontiers)):
+        assert f'id="mxtest-0-{k}-dot"' in html and f">{k + 1}</text>" in html
+    assert html.count("data:image/png;base64,") == 1 and "mx-robot" in html and "mx-start" in html
 
 
-def test_study_app_builds_and_plays_without_a_browser(tmp_path):
-    pytest.importorskip("ipywidgets")
-    app = us.StudyApp(_session(), sessions_dir=tmp_path)
-    assert len(app.buttons.children) == len(app.session.frontiers) > 0
-    assert app.image.value[:4] == b"\x89PNG"
-    app.buttons.children[0].click()
+def _app(tmp_path, **kw):
+    pytest.importorskip("ipyevents")
+    return us.StudyApp(_session(), sessions_dir=tmp_path, warm=False, **kw)
+
+
+def test_study_app_plays_by_map_clicks_to_the_end_screen(tmp_path):
+    app = _app(tmp_path)
+    s = app.session
+    assert len(app.buttons.children) == len(s.frontiers) > 0
+    assert "data-state='ready'" in app.status.value and "IoU × 1000 + budget left" in app.status.value
+    assert f'id="{app.uid}-0-0-dot"' in app.observed_map.value
+    seen = []
+    app.status.observe(lambda ch: seen.append(ch["new"]), "value")
+    app._on_click({"target": {"id": f"{app.uid}-0-0-num"}})  # a click on frontier 1's number
+    assert len(s.choices) == 1 and "Reached frontier 1" in app.message.value
+    assert any("data-state='busy'" in v and "Driving to frontier 1" in v for v in seen)
+    app._on_click({"target": {"id": f"{app.uid}-0-0-dot"}})  # stale: shown for decision 0
+    assert len(s.choices) == 1
+    app._on_click({"target": {"id": ""}})  # beside the frontiers: a hint, no move
+    assert len(s.choices) == 1 and "Click on an orange frontier" in app.message.value
+    n = 1
+    while not s.done:
+        app._on_click({"target": {"id": f"{app.uid}-{n}-0-dot"}})
+        n += 1
+        assert n < 200
+    assert "data-state='over'" in app.status.value and "Episode over" in app.status.value
+    assert "Final reward" in app.status.value and "episode_ended" not in app.message.value
+    assert app.stop.disabled and all(b.disabled for b in app.buttons.children)
+    assert "data-frontier" not in app.observed_map.value  # nothing left to click
+    # the paper profile's Table I counts the ensemble's sessions only
+    assert "It is not counted in Table I: played with another predictor" in app.message.value
+    assert len(list(tmp_path.glob("*.json"))) == 1 and len(app.timings) == n
+
+
+def test_study_app_stop_asks_first_and_is_not_counted(tmp_path):
+    app = _app(tmp_path)
+    app.buttons.children[0].click()  # the number buttons: the keyboard-friendly fallback
     assert len(app.session.choices) == 1
-    app._stop()
-    assert app.session.done and list(tmp_path.glob("*.json"))
-    assert "Stopped" in app.status.value and app.buttons.children == ()
+    app.stop.click()
+    assert app.confirm.layout.display == "flex" and not app.session.done
+    app.confirm_no.click()
+    assert app.confirm.layout.display == "none" and not app.session.done
+    app.stop.click()
+    app.confirm_yes.click()
+    assert app.session.done and app.session.stopped and list(tmp_path.glob("*.json"))
+    assert "you stopped it" in app.status.value and "does not count" in app.status.value
+    assert app.stop.disabled
 
 
-def test_study_app_ignores_a_stale_click(tmp_path):
-    pytest.importorskip("ipywidgets")
-    app = us.StudyApp(_session(), sessions_dir=tmp_path)
-    old = app.buttons.children[0]
-    old.click()
-    assert len(app.session.choices) == 1
-    old.click()  # a click queued on the previous decision's button
-    assert len(app.session.choices) == 1
+def test_study_app_says_a_protocol_session_counts(tmp_path):
+    m, _ = corridor_map()
+    filt = us.Table1Filter({m.map_id: "Map 1"}, "observed", None, None)
+    app = _app(tmp_path, table1=filt)
+    while not app.session.done:
+        app.choose(0, len(app.session.choices))
+    assert "It counts in Table I (row Human (ours) R1, Map 1)" in app.message.value
+    assert len(us.load_sessions(tmp_path, table1=filt)) == 1
+
+
+def test_warm_up_leaves_the_session_as_it_was():
+    s = _session()
+    before = (s.observed.copy(), s.remaining_budget, list(s.sim.log.trajectory))
+    assert us.warm_up(s) > 0
+    assert np.array_equal(s.observed, before[0]) and s.remaining_budget == before[1]
+    assert s.sim.log.trajectory == before[2] and not s.choices
+
+
+def test_notebook_05_is_paired_with_its_py_percent_source():
+    """notebooks/05_user_study.py (jupytext py:percent) is the source; the .ipynb must match."""
+    jupytext = pytest.importorskip("jupytext")
+    from mapexrl.config import REPO_ROOT
+    nb_dir = REPO_ROOT / "notebooks"
+    assert (nb_dir / "jupytext.toml").read_text().strip() == 'formats = "ipynb,py:percent"'
+    src = jupytext.read(nb_dir / "05_user_study.py")
+    have = jupytext.read(nb_dir / "05_user_study.ipynb")
+    assert [(c.cell_type, c.source) for c in src.cells] == [(c.cell_type, c.source) for c in have.cells]
+    assert src.cells[1].metadata.get("tags") == ["parameters"]
+    assert not (nb_dir / "src" / "make_05.py").exists()
 
 
 # --- Table I ---------------------------------------------------------------------------------
