@@ -127,7 +127,9 @@ def _click_frontier(page, n_choices: int, pick: str = "first") -> tuple[float, i
     assert frs.count() > 0
     steps = [int(frs.nth(i).get_attribute("data-steps")) for i in range(frs.count())]
     k = 0 if pick == "first" else max(range(len(steps)), key=lambda i: steps[i])
-    box = page.locator(f".mx-app .mx-obs g[data-frontier='{k}'] .mx-dot").bounding_box()
+    dot = page.locator(f".mx-app .mx-obs g[data-frontier='{k}'] .mx-dot")
+    dot.evaluate("el => el.scrollIntoView({block: 'nearest', inline: 'nearest'})")  # as a person scrolls
+    box = dot.bounding_box()
     x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
     hit = page.evaluate("([x, y]) => document.elementFromPoint(x, y).id", [x, y])
     assert hit.endswith(f"-{n_choices}-{k}-dot"), hit  # the dot is on top at its centre
@@ -235,8 +237,9 @@ def test_play_the_study_in_a_real_browser(lab):
             assert any(t.startswith("busy: ") and "Driving to frontier" in t for t in seen), seen
             # the hover highlight: the pointer rests on a frontier of the new decision
             if _state(page)["state"] == "ready":
-                dot = page.locator(".mx-app .mx-obs g[data-frontier='0'] .mx-dot")
-                dot.hover()
+                page.evaluate("() => document.querySelector('.mx-app').scrollIntoView({block: 'start'})")
+                b = page.locator(".mx-app .mx-obs g[data-frontier='0'] .mx-dot").bounding_box()
+                page.mouse.move(b["x"] + b["width"] / 2, b["y"] + b["height"] / 2)
                 page.wait_for_function("""() => parseFloat(getComputedStyle(
                     document.querySelector(".mx-obs g[data-frontier='0'] .mx-dot")).r) > 6""")
             page.screenshot(path=str(SHOTS / "02_three_clicks.png"))
