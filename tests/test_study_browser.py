@@ -128,10 +128,14 @@ def _click_frontier(page, n_choices: int, pick: str = "first") -> tuple[float, i
     steps = [int(frs.nth(i).get_attribute("data-steps")) for i in range(frs.count())]
     k = 0 if pick == "first" else max(range(len(steps)), key=lambda i: steps[i])
     dot = page.locator(f".mx-app .mx-obs g[data-frontier='{k}'] .mx-dot")
-    dot.evaluate("el => el.scrollIntoView({block: 'nearest', inline: 'nearest'})")  # as a person scrolls
+    # as a person scrolls: bring a dot outside the notebook's visible area to its middle
+    dot.evaluate("""el => { const a = document.querySelector('.jp-NotebookPanel-notebook')
+        .getBoundingClientRect(), b = el.getBoundingClientRect();
+        if (b.top < a.top + 20 || b.bottom > a.bottom - 20) el.scrollIntoView({block: 'center'}); }""")
     box = dot.bounding_box()
     x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
-    hit = page.evaluate("([x, y]) => document.elementFromPoint(x, y).id", [x, y])
+    hit = page.evaluate("""([x, y]) => { const e = document.elementFromPoint(x, y);
+        return e ? (e.id || e.tagName + '.' + e.getAttribute('class')) : 'nothing'; }""", [x, y])
     assert hit.endswith(f"-{n_choices}-{k}-dot"), hit  # the dot is on top at its centre
     page.mouse.move(x, y)
     t = time.perf_counter()
