@@ -237,7 +237,8 @@ def legend_html() -> str:
          "not seen yet"),
         (swatch('<rect x="1" y="3" width="14" height="10" fill="black"/>'), "wall"),
     ]
-    return '<span class="mx-legend">' + " &nbsp; ".join(f"{s} {t}" for s, t in items) + "</span>"
+    return '<span class="mx-legend">' + " &nbsp; ".join(
+        f'<span style="white-space:nowrap">{s} {t}</span>' for s, t in items) + "</span>"
 
 
 def style_css(scope: str, n_frontiers: int) -> str:

@@ -163,6 +163,7 @@ def _record_benchmark(clicks: list[float]) -> None:
                             capture_output=True, text=True).stdout.strip()
     meta["study_browser"] = {
         "command": "python -m pytest -q tests/test_study_browser.py", "code_version": commit,
+        "load_average_1min": round(os.getloadavg()[0], 2),  # other work on the machine meanwhile
         "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"}
     meta_path.write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
