@@ -24,7 +24,9 @@ from __future__ import annotations
 
 import json
 import secrets
+import sys
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from importlib import resources
@@ -375,11 +377,36 @@ END_TEXT = {"iou": "the predicted map reached {iou_stop:.0%} IoU", "budget": "th
             "no_frontier": "no reachable frontier is left", "stopped": "you stopped it"}
 
 
+#: torch threads while the interface predicts: one network run on Map 1 took 0.1 s on one
+#: thread and 4 s on two, on the 2-core machine with other jobs running (two threads wait on each
+#: other for cores); the number of threads elsewhere in the process is left as it was
+STUDY_TORCH_THREADS = 1
+
+
+@contextmanager
+def _torch_threads(n: int):
+    torch = sys.modules.get("torch")  # only when a predictor has loaded it
+    if torch is None:
+        yield
+        return
+    old = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
 def warm_up(session: StudySession) -> float:
     """Run the predictor and every compiled kernel of a decision and a drive once, on a
     throwaway copy of the session's start, and draw a map once, so that the person's first click
     is as quick as the later ones (the first network runs and kernel loads take seconds).
     Returns the seconds it took."""
+    with _torch_threads(STUDY_TORCH_THREADS):
+        return _warm_up(session)
+
+
+def _warm_up(session: StudySession) -> float:
     from . import study_view as view
     t = time.perf_counter()
     sim = Simulator(session.map, session.sim.predictor, session.sim.cfg)
@@ -614,14 +641,10 @@ class StudyApp:
             self.status.value = self._status_html(
                 "busy", f"<span class='mx-spinner'></span> Driving to frontier {k + 1}…")
             before = s.remaining_budget
-            reason = s.choose(k, on_drive=lambda _: self._show_drive(k))
-            used = before - s.remaining_budget
-            self._message = {
-                "reached": f"Reached frontier {k + 1} ({used} steps).",
-                "unreachable": (f"Frontier {k + 1} could not be reached: a wall the robot had not "
-                                f"seen blocks the way. The attempt used {used} steps."),
-            }.get(reason, f"The episode ended on the way to frontier {k + 1} ({used} steps).")
-            self._refresh()
+            with _torch_threads(STUDY_TORCH_THREADS):
+                reason = s.choose(k, on_drive=lambda _: self._show_drive(k))
+                self._message = self._drive_text(k, reason, before - s.remaining_budget)
+                self._refresh()
         except Exception as exc:  # shown in the interface, not lost in the widget log
             self._message = (f"<span style='color:#b71c1c'>Something went wrong: {exc}. The "
                              f"choices so far are kept; try another frontier.</span>")
@@ -630,6 +653,16 @@ class StudyApp:
             self.timings.append(time.perf_counter() - t)
             self._busy = False
             self.widget.remove_class("mx-busy")
+
+    @staticmethod
+    def _drive_text(k: int, reason: str, used: int) -> str:
+        """How the drive to frontier ``k`` went, as the person reads it."""
+        if reason == "reached":
+            return f"Reached frontier {k + 1} ({used} steps)."
+        if reason == "unreachable":
+            return (f"Frontier {k + 1} could not be reached: a wall the robot had not seen "
+                    f"blocks the way. The attempt used {used} steps.")
+        return f"The episode ended on the way to frontier {k + 1} ({used} steps)."
 
     def _show_drive(self, k: int) -> None:
         """The observed map right after the drive, while the network predicts the next map."""
@@ -655,7 +688,8 @@ class StudyApp:
             return
         self.session.give_up()
         self._message = "You stopped the episode."
-        self._refresh()
+        with _torch_threads(STUDY_TORCH_THREADS):
+            self._refresh()
 
 
 def _number_button(text: str, tooltip: str):
