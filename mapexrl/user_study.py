@@ -490,11 +490,12 @@ class StudyApp:
         self.buttons = W.HBox(layout=W.Layout(flex_flow="row wrap"))
         self.caption = W.HTML("<div class='mx-cap'>What the robot has seen: click a frontier</div>")
         panel = W.Layout(flex=f"0 1 {self.layout.width}px", min_width="0")
-        pred_box = W.VBox([W.HTML("<div class='mx-cap'>Predicted map (mean of the ensemble)</div>"),
+        what = "mean of the ensemble" if session.predictor_name.startswith("ensemble") else \
+            f"predictor {session.predictor_name}"
+        pred_box = W.VBox([W.HTML(f"<div class='mx-cap'>Predicted map ({what})</div>"),
                            self.predicted], layout=panel)
         obs_box = W.VBox([self.caption, self.observed_map], layout=panel)
-        maps = (W.HBox if self.layout.side_by_side else W.VBox)(
-            [pred_box, obs_box])
+        maps = (W.HBox if self.layout.side_by_side else W.VBox)([pred_box, obs_box])
         maps.add_class("mx-maps")
         top = W.HBox([self.status, self.message, W.VBox([self.stop, self.confirm])],
                      layout=W.Layout(align_items="flex-start"))

@@ -133,6 +133,12 @@ def _click_frontier(page, n_choices: int, pick: str = "first") -> tuple[float, i
         .getBoundingClientRect(), b = el.getBoundingClientRect();
         if (b.top < a.top + 20 || b.bottom > a.bottom - 20) el.scrollIntoView({block: 'center'}); }""")
     box = dot.bounding_box()
+    for _ in range(100):  # until a (smooth) scroll has come to rest
+        page.wait_for_timeout(100)
+        now = dot.bounding_box()
+        if now == box:
+            break
+        box = now
     x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
     hit = page.evaluate("""([x, y]) => { const e = document.elementFromPoint(x, y);
         return e ? (e.id || e.tagName + '.' + e.getAttribute('class')) : 'nothing'; }""", [x, y])
