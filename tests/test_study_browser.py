@@ -128,21 +128,24 @@ def _click_frontier(page, n_choices: int, pick: str = "first") -> tuple[float, i
     steps = [int(frs.nth(i).get_attribute("data-steps")) for i in range(frs.count())]
     k = 0 if pick == "first" else max(range(len(steps)), key=lambda i: steps[i])
     dot = page.locator(f".mx-app .mx-obs g[data-frontier='{k}'] .mx-dot")
-    # as a person scrolls: bring a dot outside the notebook's visible area to its middle
-    dot.evaluate("""el => { const a = document.querySelector('.jp-NotebookPanel-notebook')
-        .getBoundingClientRect(), b = el.getBoundingClientRect();
-        if (b.top < a.top + 20 || b.bottom > a.bottom - 20) el.scrollIntoView({block: 'center'}); }""")
-    box = dot.bounding_box()
-    for _ in range(100):  # until a (smooth) scroll has come to rest
-        page.wait_for_timeout(100)
-        now = dot.bounding_box()
-        if now == box:
+    for _ in range(5):  # the notebook may still be laying out or scrolling: measure again
+        # as a person scrolls: bring a dot outside the notebook's visible area to its middle
+        dot.evaluate("""el => { const a = document.querySelector('.jp-NotebookPanel-notebook')
+            .getBoundingClientRect(), b = el.getBoundingClientRect();
+            if (b.top < a.top + 20 || b.bottom > a.bottom - 20) el.scrollIntoView({block: 'center'}); }""")
+        box = dot.bounding_box()
+        for _ in range(100):  # until a (smooth) scroll has come to rest
+            page.wait_for_timeout(100)
+            now = dot.bounding_box()
+            if now == box:
+                break
+            box = now
+        x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+        hit = page.evaluate("""([x, y]) => { const e = document.elementFromPoint(x, y);
+            return e ? (e.id || e.tagName + '.' + e.getAttribute('class')) : 'nothing'; }""", [x, y])
+        if hit.endswith(f"-{n_choices}-{k}-dot"):
             break
-        box = now
-    x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
-    hit = page.evaluate("""([x, y]) => { const e = document.elementFromPoint(x, y);
-        return e ? (e.id || e.tagName + '.' + e.getAttribute('class')) : 'nothing'; }""", [x, y])
-    assert hit.endswith(f"-{n_choices}-{k}-dot"), hit  # the dot is on top at its centre
+    assert hit.endswith(f"-{n_choices}-{k}-dot"), (hit, box)  # the dot is on top at its centre
     page.mouse.move(x, y)
     t = time.perf_counter()
     page.mouse.click(x, y)
