@@ -122,7 +122,8 @@ if not interactive:
     (out_dir / "command.txt").write_text(
         f"notebooks/05_user_study.ipynb via papermill (./reproduce.sh, profile {profile}); executed copy in "
         f"results/notebooks/05_user_study{sfx}.ipynb\nstarts: mapexrl/data/user_study_starts_v{us.STARTS_VERSION}.json ({n} per set)\n"
-        f"predictor {pred_label}, policies {policy_dir or 'weights/policies'}\nhuman sessions: {sessions_dir}\n"
+        f"predictor {pred_label}, policies {policy_dir or 'weights/policies'}\nhuman sessions: "
+        f"{sessions_dir.relative_to(REPO_ROOT) if sessions_dir.is_relative_to(REPO_ROOT) else sessions_dir}\n"
         f"wall time of the study episodes: {wall:.1f} s\ncode version: {evaluation.code_version()}\n")
 display(Markdown(head + md))
 
