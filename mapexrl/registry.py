@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Callable
 
 from . import artifacts
+from .config import REPO_ROOT
 from .maps import Map, building_of
 from .planners import RULES, Planner
 from .predictors import FixedPredictor, ObservedOnlyPredictor, Predictor, fixed_test_double
@@ -95,6 +96,10 @@ def ensemble(weights_dir: str | Path | None = None) -> Predictor:
     key = str(weights_dir or artifacts.PREDICTOR_WEIGHTS)
     if key not in _ENSEMBLES:
         _ENSEMBLES[key] = EnsemblePredictor(key)
+        path = Path(key).resolve()
+        if path != Path(artifacts.PREDICTOR_WEIGHTS).resolve():  # named as its spec (sessions)
+            _ENSEMBLES[key].name = "ensemble:" + str(
+                path.relative_to(REPO_ROOT) if path.is_relative_to(REPO_ROOT) else path)
     return _ENSEMBLES[key]
 
 

@@ -59,36 +59,22 @@ def test_every_notebook_cell_compiles():
 
 
 def test_notebooks_match_their_sources():
-    """A notebook paired with jupytext (notebooks/jupytext.toml: ``ipynb,py:percent``) has the
-    cells of its ``.py`` twin: edit either in Jupyter (the pair is saved together) or the ``.py``
-    in an editor and run ``jupytext --sync notebooks/*.py``. The notebooks still written by a
-    script of notebooks/src/make_*.py match its output."""
-    import shutil
-    import subprocess
-    import sys
-    import tempfile
-
+    """Every notebook is paired with jupytext (notebooks/jupytext.toml: ``ipynb,py:percent``) and
+    has the cells of its ``.py`` twin: edit either in Jupyter (the pair is saved together) or the
+    ``.py`` in an editor and run ``jupytext --sync notebooks/*.py``. No generator scripts."""
     import jupytext
     folder = REPO_ROOT / "notebooks"
     assert (folder / "jupytext.toml").read_text().strip() == 'formats = "ipynb,py:percent"'
     paired = sorted(p for p in folder.glob("*.py"))
-    assert {p.stem for p in paired} >= {"00_maps", "01_train_predictor", "02_train_mapexrl",
-                                        "03_train_motion_primitive", "04_evaluate",
-                                        "06_diagnostics"}
+    assert {p.stem for p in paired} == {p.stem for p in folder.glob("*.ipynb")} >= {
+        "00_maps", "01_train_predictor", "02_train_mapexrl", "03_train_motion_primitive",
+        "04_evaluate", "05_user_study", "06_diagnostics"}
+    assert not list(folder.glob("src/make_*.py"))
     for py in paired:
         text = jupytext.read(py)
         have = nbformat.read(py.with_suffix(".ipynb"), as_version=4)
         assert [(c.cell_type, c.source) for c in text.cells] == \
             [(c.cell_type, c.source) for c in have.cells], f"{py.name}: run jupytext --sync {py}"
-    scripts = sorted((folder / "src").glob("make_*.py"))
-    with tempfile.TemporaryDirectory() as tmp:
-        shutil.copytree(folder / "src", f"{tmp}/notebooks/src")
-        for script in scripts:
-            subprocess.run([sys.executable, str(script)], cwd=tmp, check=True)
-        for made_path in sorted(Path(tmp, "notebooks").glob("*.ipynb")):
-            made = nbformat.read(made_path, as_version=4)
-            have = nbformat.read(folder / made_path.name, as_version=4)
-            assert [c.source for c in made.cells] == [c.source for c in have.cells], made_path.name
 
 
 def test_no_train_skips_a_training_stage_without_weights(tiny_stage, tmp_path, monkeypatch, capsys):
