@@ -66,6 +66,9 @@ class PlanningConfig:
     detour_slack_cells: float = 50.0
     """A drive is abandoned (goal unreachable) when replanning around newly seen walls would
     make it longer than detour_factor x its first path + detour_slack_cells (cells)."""
+    exterior_drivable: bool = False
+    """True: the free space outside the building (``Map.exterior``) is drivable and holds
+    frontiers, as before issue 14; False: the robot stays in the building."""
 
 
 @dataclass(frozen=True)

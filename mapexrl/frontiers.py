@@ -5,6 +5,9 @@ A frontier cell is a free cell of the observed map with at least one unknown 8-n
 8-connectivity; groups of more than ``min_cells`` cells are kept. The centre of a group is its
 cell nearest (Euclidean) to the group mean, ties going to the cell first in raster order, so a
 centre is always a frontier cell. Groups are ordered by their first cell in raster order.
+
+Cells of an optional ``keep_out`` mask (the free space outside the building, ``Map.exterior``)
+are never frontier cells; they still count as unknown neighbours while unobserved.
 """
 from __future__ import annotations
 
@@ -14,7 +17,7 @@ import numba as nb
 import numpy as np
 
 from .config import FrontierConfig
-from .grid import FREE, UNKNOWN
+from .grid import FREE, UNKNOWN, check_mask
 
 
 @nb.njit(cache=True)
@@ -133,20 +136,23 @@ class Frontiers:
         return len(self.centres)
 
 
-def frontier_mask(observed: np.ndarray) -> np.ndarray:
-    """bool [H, W]: free cells with an unknown 8-neighbour."""
+def frontier_mask(observed: np.ndarray, keep_out: np.ndarray | None = None) -> np.ndarray:
+    """bool [H, W]: free cells with an unknown 8-neighbour, outside ``keep_out`` (bool [H, W])."""
     out = np.empty(observed.shape, dtype=np.bool_)
     _frontier_mask(observed, out)
+    if keep_out is not None:
+        out &= ~check_mask(keep_out, observed.shape, "keep_out")
     return out
 
 
-def find_frontiers(observed: np.ndarray, cfg: FrontierConfig = FrontierConfig()) -> Frontiers:
-    """Frontier groups of ``observed`` (float32, 0 / 0.5 / 1)."""
+def find_frontiers(observed: np.ndarray, cfg: FrontierConfig = FrontierConfig(),
+                   keep_out: np.ndarray | None = None) -> Frontiers:
+    """Frontier groups of ``observed`` (float32, 0 / 0.5 / 1); cells of ``keep_out`` (bool
+    [H, W], e.g. ``Map.exterior``) are not frontier cells."""
     if observed.ndim != 2 or observed.dtype != np.float32:
         raise ValueError(f"observed map must be a 2-D float32 array, got {observed.dtype} "
                          f"{observed.shape}")
-    mask = np.empty(observed.shape, dtype=np.bool_)
-    n = _frontier_mask(observed, mask)
+    mask = frontier_mask(observed, keep_out)
     labels = np.zeros(observed.shape, dtype=np.int32)
-    centres, sizes = _group(mask, n, cfg.min_cells, labels)
+    centres, sizes = _group(mask, int(mask.sum()), cfg.min_cells, labels)
     return Frontiers(centres=centres, sizes=sizes, labels=labels)

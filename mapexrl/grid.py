@@ -28,3 +28,12 @@ def check_cell(shape: tuple[int, int], cell, what: str = "cell") -> tuple[int, i
     if not (0 <= r < shape[0] and 0 <= c < shape[1]):
         raise ValueError(f"{what} {(r, c)} lies outside the map of shape {shape}")
     return r, c
+
+
+def check_mask(mask, shape: tuple[int, int], what: str = "mask") -> np.ndarray:
+    """``mask`` as a bool array of ``shape``, or a ValueError that says what it is instead."""
+    mask = np.asarray(mask)
+    if mask.shape != tuple(shape) or mask.dtype != np.bool_:
+        raise ValueError(f"{what} must be a bool array of the map's shape {tuple(shape)}, got "
+                         f"{mask.dtype} {mask.shape}")
+    return mask

@@ -10,6 +10,12 @@ paths cannot leave the array) but it is not a wall of the ground truth, so it ne
 the IoU. This is how the three maps whose building is open to the image border
 (``splits()["open_to_border"]``) are kept closed without adding walls that a predictor would be
 scored on; MapEx's 500 px of free padding is not used (the robot-centred crop pads by itself).
+
+**The exterior** (:func:`exterior_free_space`, ``Map.exterior``) is the free space outside the
+building: cells that are neither wall nor room and are 4-connected through such cells to the
+image border. Where an outer wall has openings (50037764_PLAN1) the MapEx format leaves it free;
+the planner treats it as not drivable and it holds no frontier (the robot stays in the building),
+while the LiDAR still sees through it (docs/deviations.md, issue 14).
 """
 from __future__ import annotations
 
@@ -75,6 +81,11 @@ class Map:
     @property
     def paper_name(self) -> str | None:
         return splits()["paper_names"].get(self.map_id)
+
+    @functools.cached_property
+    def exterior(self) -> np.ndarray:
+        """bool [H, W], the free space outside the building (:func:`exterior_free_space`)."""
+        return exterior_free_space(self.ground_truth, self.valid_space)
 
 
 @functools.lru_cache(maxsize=1)
@@ -173,6 +184,17 @@ def building_footprint(ground_truth: np.ndarray, valid_space: np.ndarray) -> np.
     body = ndimage.binary_closing(body, structure=np.ones((3, 3), bool), iterations=3,
                                   border_value=0)
     return ndimage.binary_fill_holes(body | rooms)
+
+
+def exterior_free_space(ground_truth: np.ndarray, valid_space: np.ndarray) -> np.ndarray:
+    """bool [H, W]: cells that are neither wall nor room and are 4-connected, through such
+    cells, to the image border (the free space outside the building; empty for a building whose
+    outer wall is closed or whose rooms reach the border)."""
+    outside = ~np.asarray(ground_truth, bool) & (np.asarray(valid_space) == 0)
+    labels, _ = ndimage.label(outside)
+    border = np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]])
+    border = np.unique(border[border > 0])
+    return np.isin(labels, border)
 
 
 def map_from_raw(map_id: str, occ: np.ndarray, valid: np.ndarray, grid: GridConfig = GridConfig(),

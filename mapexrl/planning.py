@@ -6,6 +6,10 @@ Cost map (int32 [H, W]; 0 = impassable):
     * free cells: clip(max_cell_cost - d, 1, max_cell_cost), d = chessboard distance (cells) to
       the nearest non-free cell, so free cells near walls or unknown space cost more (MapEx).
 
+Cells of an optional ``keep_out`` mask (bool [H, W]; the free space outside the building,
+``Map.exterior``) are impassable whatever the observed map says (issue 14): the robot stays in
+the building. They are not inflated and do not change the free-cell costs.
+
 Motion graph: 8-connected. Entering cell v from an 8-neighbour costs cost[v] * 5 for a
 horizontal/vertical move and cost[v] * 7 for a diagonal one (7/5 = 1.4 ~ sqrt 2, integer so that
 the distance field is an exact bucket-queue Dijkstra and ties are deterministic). A diagonal move
@@ -25,7 +29,7 @@ import numba as nb
 import numpy as np
 
 from .config import PlanningConfig
-from .grid import FREE, OCCUPIED, UNKNOWN, check_cell
+from .grid import FREE, OCCUPIED, UNKNOWN, check_cell, check_mask
 
 STRAIGHT_WEIGHT = 5
 DIAGONAL_WEIGHT = 7
@@ -299,13 +303,17 @@ def _unframe_path(parent: np.ndarray, Wp: int, start_flat: int, goal_flat: int) 
     return np.stack([idx // Wp - 1, idx % Wp - 1], axis=1)
 
 
-def cost_map(observed: np.ndarray, cfg: PlanningConfig = PlanningConfig()) -> np.ndarray:
-    """int32 [H, W] cost map of ``observed`` (float32, 0 / 0.5 / 1); 0 = impassable."""
+def cost_map(observed: np.ndarray, cfg: PlanningConfig = PlanningConfig(),
+             keep_out: np.ndarray | None = None) -> np.ndarray:
+    """int32 [H, W] cost map of ``observed`` (float32, 0 / 0.5 / 1); 0 = impassable, which the
+    cells of ``keep_out`` (bool [H, W]) always are."""
     if observed.ndim != 2 or observed.dtype != np.float32:
         raise ValueError(f"observed map must be a 2-D float32 array, got {observed.dtype} "
                          f"{observed.shape}")
     out = np.empty(observed.shape, dtype=np.int32)
     _cost_map(observed, cfg.inflation_cells, cfg.max_cell_cost, cfg.unknown_cost, out)
+    if keep_out is not None:
+        out[check_mask(keep_out, observed.shape, "keep_out")] = 0
     return out
 
 

@@ -55,13 +55,15 @@ def lidar_scan(ground_truth, observed, pose, dr, dc, steps):
     return free, hit, n_new
 
 
-def frontiers(observed, min_cells=10):
+def frontiers(observed, min_cells=10, keep_out=None):
     """Reference of :func:`mapexrl.frontiers.find_frontiers`: (centres [K, 2], sizes [K], labels)."""
     unknown = observed == UNKNOWN
     near_unknown = ndimage.binary_dilation(unknown, structure=np.ones((3, 3), bool),
                                            border_value=0)
     # a cell is not its own neighbour: a free cell is never unknown, so dilation is exact here
     mask = (observed == FREE) & near_unknown
+    if keep_out is not None:
+        mask &= ~keep_out
     lab, n = ndimage.label(mask, structure=np.ones((3, 3), int))
     centres, sizes = [], []
     labels = np.zeros(observed.shape, np.int32)
@@ -80,7 +82,7 @@ def frontiers(observed, min_cells=10):
             labels)
 
 
-def cost_map(observed, inflation=1, max_cost=10, unknown_cost=10):
+def cost_map(observed, inflation=1, max_cost=10, unknown_cost=10, keep_out=None):
     """Reference of :func:`mapexrl.planning.cost_map`."""
     k = 2 * inflation + 1
     blocked = ndimage.binary_dilation(observed == OCCUPIED, structure=np.ones((k, k), bool))
@@ -92,7 +94,28 @@ def cost_map(observed, inflation=1, max_cost=10, unknown_cost=10):
     out = np.clip(max_cost - d, 1, max_cost).astype(np.int32)
     out[observed == UNKNOWN] = unknown_cost
     out[blocked] = 0
+    if keep_out is not None:
+        out[keep_out] = 0
     return out
+
+
+def exterior_free_space(ground_truth, valid_space):
+    """Reference of :func:`mapexrl.maps.exterior_free_space`: a breadth-first search from every
+    border cell that is neither wall nor room, through 4-neighbours that are neither."""
+    H, W = ground_truth.shape
+    outside = ~np.asarray(ground_truth, bool) & (np.asarray(valid_space) == 0)
+    seen = np.zeros((H, W), bool)
+    queue = [(r, c) for r in range(H) for c in range(W)
+             if (r in (0, H - 1) or c in (0, W - 1)) and outside[r, c]]
+    for r, c in queue:
+        seen[r, c] = True
+    while queue:
+        r, c = queue.pop()
+        for rr, cc in ((r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)):
+            if 0 <= rr < H and 0 <= cc < W and outside[rr, cc] and not seen[rr, cc]:
+                seen[rr, cc] = True
+                queue.append((rr, cc))
+    return seen
 
 
 _MOVES = [(-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1)]

@@ -15,6 +15,10 @@ The IoU is evaluated at every decision and at the end (and every ``iou_every_k_s
 when that is set); those points form the IoU-versus-distance curve. Nothing here is random: the
 same map, start and decisions give the same trajectory, bit for bit.
 
+The free space outside the building (``Map.exterior``) is not drivable and holds no frontier
+(``PlanningConfig.exterior_drivable`` restores the old behaviour); the LiDAR sees it as any free
+space.
+
 Frontier candidates at a decision are the frontiers with a reachable *approach cell* (the
 centre itself, or the nearest reachable cell within the goal tolerance), not already within the
 goal tolerance of the robot, and not a goal that just failed without the robot moving.
@@ -61,8 +65,8 @@ class Decision:
         self.variance = variance
         self.iou = iou
         self.resolution_m = sim.map.resolution_m
-        self.frontiers: Frontiers = find_frontiers(sim.observed, sim.cfg.frontiers)
-        self.cost = cost_map(sim.observed, sim.cfg.planning)
+        self.frontiers: Frontiers = find_frontiers(sim.observed, sim.cfg.frontiers, sim.keep_out)
+        self.cost = cost_map(sim.observed, sim.cfg.planning, sim.keep_out)
         self.reach = reachable_mask(self.cost, self.pose)
         tol_cells = sim.cfg.planning.goal_tolerance_m / self.resolution_m
         self.approach = approach_cells(self.reach, self.frontiers.centres, int(np.floor(tol_cells)))
@@ -183,6 +187,9 @@ class Simulator:
         self.metric = IoUMetric(m.ground_truth, m.valid_space, cfg.metric)
         self.raycaster = FrontierRaycaster(m.shape, cfg.scoring, m.resolution_m)
         self.observed = new_observed_map(m.shape)
+        exterior = m.exterior
+        #: bool [H, W] cells the robot may not enter nor choose as frontiers (None: no such cell)
+        self.keep_out = None if cfg.planning.exterior_drivable or not exterior.any() else exterior
         self.done = True
         self.end_reason: str | None = None
 
@@ -310,7 +317,7 @@ class Simulator:
             rest = path[idx:]
             if path_blocked(rest[1:], self.observed, cfg.planning.inflation_cells) or \
                     (gt[rest[1, 0], rest[1, 1]]):
-                cost = cost_map(self.observed, cfg.planning)
+                cost = cost_map(self.observed, cfg.planning, self.keep_out)
                 reach = reachable_mask(cost, self.pose)
                 tol = int(np.floor(cfg.planning.goal_tolerance_m / self.map.resolution_m))
                 goal = approach_cells(reach, np.asarray([target]), tol)[0]
@@ -324,8 +331,8 @@ class Simulator:
 
     def move(self, dr: int, dc: int) -> tuple[bool, int]:
         """One motion-primitive step: walk the straight segment to ``pose + (dr, dc)`` cell by cell
-        (major-axis stepping as the LiDAR beams), stopping before a wall, a diagonal squeeze or
-        the image border; then scan. Costs one budget unit. Returns (collided, newly seen cells).
+        (major-axis stepping as the LiDAR beams), stopping before a wall, a diagonal squeeze, the
+        exterior (``keep_out``) or the image border; then scan. Costs one budget unit. Returns (collided, newly seen cells).
         """
         gt = self.map.ground_truth
         H, W = gt.shape
@@ -337,7 +344,8 @@ class Simulator:
             r = r0 + int(np.floor(i * dr / n + 0.5))
             c = c0 + int(np.floor(i * dc / n + 0.5))
             if not (0 <= r < H and 0 <= c < W) or gt[r, c] or (
-                    r != pr and c != pc and gt[pr, c] and gt[r, pc]):
+                    r != pr and c != pc and gt[pr, c] and gt[r, pc]) or (
+                    self.keep_out is not None and self.keep_out[r, c]):
                 collided = True
                 break
             self.distance_m += (np.sqrt(2.0) if (r != pr and c != pc) else 1.0) * self.map.resolution_m

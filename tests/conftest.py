@@ -74,3 +74,25 @@ def corridor_map():
     valid[1:38, 1:200] = 2
     valid[1:38, 201:W - 1] = 3
     return Map("corridor", walls, valid, walls | (valid > 0)), (48, 100)
+
+
+def leaky_map():
+    """Two rooms (4 m x 4.4 m each, a non-room doorway between them) whose outer wall has a
+    1.2 m opening to free space outside the building, as on 50037764_PLAN1.
+
+    Returns (Map, start, opening): the robot starts in the left room; ``opening`` is the slice
+    of columns of the gap in the bottom wall (row 50).
+    """
+    from mapexrl.maps import Map
+    H, W = 70, 120
+    walls = np.zeros((H, W), bool)
+    walls[[10, 50], 10:101] = True
+    walls[10:51, [10, 100]] = True
+    walls[10:51, 55] = True
+    walls[28:34, 55] = False     # doorway between the rooms (labelled 0, inside the building)
+    opening = slice(25, 37)
+    walls[50, opening] = False   # the leak: an opening in the outer wall
+    valid = np.zeros((H, W), np.uint8)
+    valid[11:50, 11:55] = 1
+    valid[11:50, 56:100] = 2
+    return Map("leaky", walls, valid, walls | (valid > 0)), (30, 30), opening

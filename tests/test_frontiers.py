@@ -55,3 +55,22 @@ def test_deterministic():
     obs = random_observed(rng, random_walls(rng, (80, 80)))
     a, b = find_frontiers(obs), find_frontiers(obs.copy())
     assert np.array_equal(a.centres, b.centres) and np.array_equal(a.labels, b.labels)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_keep_out_matches_reference(seed):
+    rng = np.random.default_rng(100 + seed)
+    obs = random_observed(rng, random_walls(rng, (50, 70)), p_unknown=0.4)
+    keep_out = np.zeros(obs.shape, bool)
+    keep_out[:, : int(rng.integers(5, 40))] = True  # a band on the left, e.g. outside a building
+    f = find_frontiers(obs, keep_out=keep_out)
+    centres, sizes, labels = reference.frontiers(obs, 10, keep_out)
+    assert np.array_equal(f.centres, centres) and np.array_equal(f.labels, labels)
+    assert not (f.labels[keep_out] > 0).any()
+    assert not frontier_mask(obs, keep_out)[keep_out].any()
+
+
+def test_keep_out_rejects_wrong_shape():
+    obs = np.full((10, 10), FREE, np.float32)
+    with pytest.raises(ValueError, match="keep_out"):
+        find_frontiers(obs, keep_out=np.zeros((10, 11), bool))

@@ -145,3 +145,22 @@ def test_kth_maps_load():
     big = maps.load_map("50015848")
     assert big.shape == (440, 1321)
     assert big.paper_name == "Map 5"
+
+
+def test_exterior_is_outside_free_space_connected_to_the_border(rng):
+    from mapexrl import reference
+    from tests.conftest import corridor_map, leaky_map
+    m, _, opening = leaky_map()
+    ext = m.exterior
+    assert np.array_equal(ext, maps.exterior_free_space(m.ground_truth, m.valid_space))
+    assert np.array_equal(ext, reference.exterior_free_space(m.ground_truth, m.valid_space))
+    assert ext[0, 0] and ext[60, 60] and ext[50, opening].all()  # outside, and the gap itself
+    assert not ext[30, 55]                     # the doorway between rooms is not room, not outside
+    assert not (ext & (m.rooms | m.ground_truth)).any()
+    closed, _ = corridor_map()                 # walls all round: nothing outside
+    assert not closed.exterior.any()
+    for _ in range(5):                         # random maps against the slow reference
+        walls = rng.random((30, 40)) < 0.3
+        valid = (rng.random((30, 40)) < 0.3).astype(np.uint8)
+        assert np.array_equal(maps.exterior_free_space(walls, valid),
+                              reference.exterior_free_space(walls, valid))

@@ -22,6 +22,16 @@ def test_cost_map_matches_reference(seed):
     assert np.array_equal(got, want)
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_cost_map_keep_out_matches_reference(seed):
+    rng = np.random.default_rng(50 + seed)
+    obs = random_observed(rng, random_walls(rng, (40, 60)), p_unknown=0.4)
+    keep_out = rng.random(obs.shape) < 0.2
+    got = cost_map(obs, PlanningConfig(), keep_out)
+    assert np.array_equal(got, reference.cost_map(obs, keep_out=keep_out))
+    assert (got[keep_out] == 0).all() and (got[~keep_out] == cost_map(obs)[~keep_out]).all()
+
+
 def test_cost_map_all_free_is_cheapest():
     obs = np.zeros((10, 10), np.float32)
     assert (cost_map(obs) == 1).all()

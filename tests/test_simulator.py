@@ -117,3 +117,28 @@ def test_start_in_wall_is_an_error(small_map):
     r, c = np.argwhere(small_map.ground_truth)[0]
     with pytest.raises(ValueError, match="inside a wall"):
         sim.reset((r, c))
+
+
+@pytest.mark.parametrize("planner", [NearestFrontier, RandomFrontier])
+def test_robot_stays_in_the_building(planner):
+    """On a map whose outer wall has an opening the robot drives out when the exterior is
+    drivable (the old behaviour); by default no pose and no goal lies outside, while the LiDAR
+    still sees out through the opening."""
+    from tests.conftest import leaky_map
+    m, start, opening = leaky_map()
+    ext = m.exterior
+    cfg = Config(episode=EpisodeConfig(budget_steps=120, iou_stop=1.01))  # explore to the end
+    leak = dataclasses.replace(cfg, planning=dataclasses.replace(cfg.planning, exterior_drivable=True))
+    runs = {}
+    for name, c in (("leak", leak), ("stay", cfg)):
+        sim = Simulator(m, ObservedOnlyPredictor(), c)
+        run_episode(sim, planner(), start, seed=3)
+        poses = np.array(sim.log.trajectory)
+        goals = np.array(sim.log.goals).reshape(-1, 3)[:, 1:]
+        runs[name] = (ext[poses[:, 0], poses[:, 1]].any(), ext[goals[:, 0], goals[:, 1]].any(),
+                      sim.observed, poses)
+    assert runs["leak"][0] and runs["leak"][1]
+    out_pose, out_goal, observed, poses = runs["stay"]
+    assert not out_pose and not out_goal
+    assert (observed[ext] == 0).sum() > 100          # the outside is seen ...
+    assert (poses[:, 1] > 55).any()                  # ... and the other room explored
