@@ -89,6 +89,10 @@ class MetricConfig:
     """Predicted mean >= this counts as occupied."""
 
 
+#: Values of ``ScoringConfig.prediction_stop_rule``.
+PREDICTION_STOP_RULES = ("per_cell", "accumulate")
+
+
 @dataclass(frozen=True)
 class ScoringConfig:
     """Frontier scoring and the top-N slots (SPEC section 6)."""
@@ -98,7 +102,11 @@ class ScoringConfig:
     range_m: float = 20.0
     """Raycast range (m)."""
     stop_probability: float = 0.8
-    """A probabilistic beam stops once the summed occupancy probability reaches this."""
+    """Stop threshold of the probabilistic raycast (see ``prediction_stop_rule``)."""
+    prediction_stop_rule: str = "per_cell"
+    """Where a beam of the prediction score stops: ``"per_cell"`` at the first cell whose
+    predicted mean is >= stop_probability (MapEx); ``"accumulate"`` once the summed mean of the
+    visited cells reaches it (SPEC's form, the default before issue 14)."""
     top_n: int = 10
     """Frontier slots of the policy (N)."""
     dedup_radius_m: float = 5.0

@@ -214,21 +214,33 @@ def visible_unknown(observed, centre, dr, dc, steps):
     return sum(1 for (r, c) in seen if observed[r, c] == UNKNOWN)
 
 
-def visible_variance(mean, variance, centre, dr, dc, steps, stop_p=0.8):
-    """Reference of the probabilistic raycast: variance summed over the distinct cells seen."""
+def prediction_raycast(mean, centre, dr, dc, steps, stop_p=0.8, rule="per_cell"):
+    """Reference of the probabilistic raycast: the set of distinct cells its beams visit.
+
+    ``rule="per_cell"``: a beam stops at the first cell with mean >= ``stop_p`` (that cell
+    visited); ``"accumulate"``: at the cell where the summed mean of the cells visited so far,
+    the centre's included, reaches ``stop_p``."""
     r0, c0 = int(centre[0]), int(centre[1])
     seen = {(r0, c0)}
-    if mean[r0, c0] < stop_p:
-        for cells in _beam_cells(mean.shape, r0, c0, dr, dc, steps):
-            prev = (r0, c0)
-            acc = float(mean[r0, c0])
-            for r, c in cells:
-                pr, pc = prev
-                if r != pr and c != pc and mean[pr, c] >= stop_p and mean[r, pc] >= stop_p:
-                    break
-                seen.add((r, c))
-                acc += float(mean[r, c])
-                if acc >= stop_p:
-                    break
-                prev = (r, c)
-    return sum(float(variance[r, c]) for (r, c) in seen)
+    if mean[r0, c0] >= stop_p:
+        return seen
+    for cells in _beam_cells(mean.shape, r0, c0, dr, dc, steps):
+        prev = (r0, c0)
+        acc = float(mean[r0, c0])
+        for r, c in cells:
+            pr, pc = prev
+            if r != pr and c != pc and mean[pr, c] >= stop_p and mean[r, pc] >= stop_p:
+                break
+            seen.add((r, c))
+            acc += float(mean[r, c])
+            if (acc if rule == "accumulate" else float(mean[r, c])) >= stop_p:
+                break
+            prev = (r, c)
+    return seen
+
+
+def visible_variance(mean, variance, centre, dr, dc, steps, stop_p=0.8, rule="per_cell"):
+    """Reference of the prediction score's raycast: variance summed over the distinct cells
+    visited (:func:`prediction_raycast`)."""
+    return sum(float(variance[r, c])
+               for (r, c) in prediction_raycast(mean, centre, dr, dc, steps, stop_p, rule))

@@ -5,11 +5,18 @@ For a frontier centre f with path length d(f) (metres, from the distance field):
 * **utility score**: cast ``n_beams`` beams of ``range_m`` from f on the observed map (unknown is
   transparent, occupied stops a beam) and count the distinct unknown cells they cross;
   divided by d(f), min-max normalised over the frontiers.
-* **prediction score**: probabilistic raycast from f on the predicted mean map: along each beam
-  the occupancy probabilities of the visited cells are summed and the beam stops at the cell
-  where that sum reaches ``stop_probability`` (0.8; SPEC's accumulating form, MapEx's
-  per-cell reset is the special case of a cell with mean >= 0.8); the ensemble variance of the
-  distinct visited cells is summed; divided by d(f), min-max normalised.
+* **prediction score**: probabilistic raycast from f on the predicted mean map; the ensemble
+  variance of the distinct cells the beams visit is summed, divided by d(f), min-max normalised.
+  Where a beam stops is ``ScoringConfig.prediction_stop_rule``:
+
+  - ``"per_cell"`` (default, MapEx's rule, issue 14): at the first cell whose mean is
+    >= ``stop_probability`` (0.8), as a LiDAR beam stops at a wall;
+  - ``"accumulate"`` (SPEC's form, the rule before issue 14): at the cell where the sum of the
+    means of the visited cells reaches ``stop_probability``. With a blurry mean (unknown free
+    cells at p ~ 0.23) a beam dies after about 3.4 cells.
+
+  In both the stopping cell is visited (its variance counts), a beam never starts from a centre
+  whose mean is >= ``stop_probability``, and a diagonal step between two such cells stops it.
 * **MapEx score** (the MapEx baseline): the same variance sum divided by the *Euclidean*
   distance (metres).
 
@@ -31,16 +38,17 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from .config import ScoringConfig
+from .config import PREDICTION_STOP_RULES, ScoringConfig
 from .grid import OCCUPIED, UNKNOWN
 from .lidar import _beam_offset, beam_directions, beam_steps
 
 
 @nb.njit(cache=True)
-def _raycast_scores(observed, mean, variance, centres, dr, dc, steps, stop_p, stamp,
-                    unknown_out, variance_out):
-    """Per centre: distinct unknown cells visible on ``observed`` and the variance sum over the
-    distinct cells visible by the probabilistic raycast on ``mean``."""
+def _raycast_scores(observed, mean, variance, centres, dr, dc, steps, stop_p, accumulate, stamp,
+                    unknown_out, variance_out, visited_out):
+    """Per centre: distinct unknown cells visible on ``observed``, and the variance sum over
+    (and the number of) the distinct cells visited by the probabilistic raycast on ``mean``
+    (``accumulate``: the summed-probability stop, else the per-cell stop)."""
     H, W = observed.shape
     sid = stamp.max()
     for f in range(centres.shape[0]):
@@ -76,6 +84,7 @@ def _raycast_scores(observed, mean, variance, centres, dr, dc, steps, stop_p, st
         sid += 1
         stamp[r0, c0] = sid
         total = np.float64(variance[r0, c0])
+        visited = 1
         n_beams = dr.shape[0] if mean[r0, c0] < stop_p else 0
         for k in range(n_beams):
             pr = r0
@@ -91,12 +100,17 @@ def _raycast_scores(observed, mean, variance, centres, dr, dc, steps, stop_p, st
                 if stamp[r, c] != sid:
                     stamp[r, c] = sid
                     total += variance[r, c]
-                acc += mean[r, c]
-                if acc >= stop_p:
+                    visited += 1
+                if accumulate:
+                    acc += mean[r, c]
+                    if acc >= stop_p:
+                        break
+                elif mean[r, c] >= stop_p:
                     break
                 pr = r
                 pc = c
         variance_out[f] = total
+        visited_out[f] = visited
     return sid
 
 
@@ -105,6 +119,9 @@ class FrontierRaycaster:
 
     def __init__(self, shape: tuple[int, int], cfg: ScoringConfig = ScoringConfig(),
                  resolution_m: float = 0.1):
+        if cfg.prediction_stop_rule not in PREDICTION_STOP_RULES:
+            raise ValueError(f"unknown prediction_stop_rule {cfg.prediction_stop_rule!r}; "
+                             f"known: {', '.join(PREDICTION_STOP_RULES)}")
         self.shape = shape
         self.cfg = cfg
         self.dr, self.dc = beam_directions(cfg.n_beams)
@@ -114,17 +131,26 @@ class FrontierRaycaster:
     def visible(self, observed: np.ndarray, mean: np.ndarray, variance: np.ndarray,
                 centres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(visible unknown cells int64 [K], visible variance sum float64 [K])."""
+        unknown, var, _ = self.raycast(observed, mean, variance, centres)
+        return unknown, var
+
+    def raycast(self, observed: np.ndarray, mean: np.ndarray, variance: np.ndarray,
+                centres: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(visible unknown cells int64 [K], visible variance sum float64 [K], distinct cells
+        visited by the probabilistic raycast int64 [K], its centre included)."""
         centres = np.ascontiguousarray(np.asarray(centres, dtype=np.int64).reshape(-1, 2))
         unknown = np.zeros(len(centres), dtype=np.int64)
         var = np.zeros(len(centres), dtype=np.float64)
+        visited = np.zeros(len(centres), dtype=np.int64)
         if len(centres):
             sid = _raycast_scores(observed, np.ascontiguousarray(mean, dtype=np.float32),
                                   np.ascontiguousarray(variance, dtype=np.float32), centres,
                                   self.dr, self.dc, self.steps, self.cfg.stop_probability,
-                                  self._stamp, unknown, var)
+                                  self.cfg.prediction_stop_rule == "accumulate",
+                                  self._stamp, unknown, var, visited)
             if sid > 2 ** 62:
                 self._stamp[:] = 0
-        return unknown, var
+        return unknown, var, visited
 
 
 def min_max(x: np.ndarray) -> np.ndarray:

@@ -8,8 +8,9 @@ from mapexrl.scoring import FrontierRaycaster, min_max, select_top_n
 from tests.conftest import random_observed, random_walls
 
 
+@pytest.mark.parametrize("rule", ["per_cell", "accumulate"])
 @pytest.mark.parametrize("seed", range(6))
-def test_raycasts_match_reference(seed):
+def test_raycasts_match_reference(seed, rule):
     rng = np.random.default_rng(seed)
     walls = random_walls(rng, (45, 55))
     obs = random_observed(rng, walls, p_unknown=rng.uniform(0.2, 0.8))
@@ -17,14 +18,20 @@ def test_raycasts_match_reference(seed):
     mean[obs != UNKNOWN] = (obs[obs != UNKNOWN] == OCCUPIED)
     var = (rng.random(walls.shape) * 0.25).astype(np.float32)
     var[obs != UNKNOWN] = 0
-    cfg = ScoringConfig(n_beams=int(rng.integers(20, 300)), range_m=float(rng.uniform(1, 4)))
+    if rule == "per_cell":  # some cells above the threshold inside unknown space
+        mean[(rng.random(walls.shape) < 0.05) & (obs == UNKNOWN)] = 0.85
+    cfg = ScoringConfig(n_beams=int(rng.integers(20, 300)), range_m=float(rng.uniform(1, 4)),
+                        prediction_stop_rule=rule)
     rc = FrontierRaycaster(walls.shape, cfg)
     centres = np.argwhere(obs == FREE)[rng.integers(0, (obs == FREE).sum(), 12)]
     unknown, visible_var = rc.visible(obs, mean, var, centres)
+    _, _, visited = rc.raycast(obs, mean, var, centres)
     for k, f in enumerate(centres):
         assert unknown[k] == reference.visible_unknown(obs, f, rc.dr, rc.dc, rc.steps)
         assert visible_var[k] == pytest.approx(
-            reference.visible_variance(mean, var, f, rc.dr, rc.dc, rc.steps, 0.8), rel=1e-9)
+            reference.visible_variance(mean, var, f, rc.dr, rc.dc, rc.steps, 0.8, rule), rel=1e-9)
+        assert visited[k] == len(reference.prediction_raycast(mean, f, rc.dr, rc.dc, rc.steps,
+                                                              0.8, rule))
     # the stamp buffer carries over calls: a second call gives the same numbers
     u2, v2 = rc.visible(obs, mean, var, centres)
     assert np.array_equal(unknown, u2) and np.array_equal(visible_var, v2)
@@ -42,11 +49,24 @@ def test_hand_built_raycast():
     unknown, visible_var = rc.visible(obs, mean, var, np.array([[0, 3]]))
     assert unknown[0] == 8  # cells 4..11, unknown is transparent
     assert visible_var[0] == pytest.approx(0.5)  # cells 4..8: the beam stops at the 0.9 cell
-    # accumulation: two 0.45 cells stop the beam at the second one
+    # two 0.45 cells: the per-cell rule (default) sees through them to the end of the range ...
     mean[0, 8] = 0
     mean[0, 5] = mean[0, 6] = 0.45
     _, visible_var = rc.visible(obs, mean, var, np.array([[0, 3]]))
+    assert visible_var[0] == pytest.approx(0.8)  # cells 4..11
+    # ... the accumulating rule stops the beam at the second one
+    acc = FrontierRaycaster(obs.shape, ScoringConfig(n_beams=4, range_m=1.0,
+                                                     prediction_stop_rule="accumulate"))
+    _, visible_var = acc.visible(obs, mean, var, np.array([[0, 3]]))
     assert visible_var[0] == pytest.approx(0.3)  # cells 4, 5, 6
+    # a blurry mean (0.25 on every unknown cell): the accumulating beam to the right dies at its
+    # 4th cell (sum 1.0), the per-cell one runs to the end of the range; cells: centre + the
+    # 3 known cells to the left + those to the right
+    mean[0, 4:] = 0.25
+    assert acc.raycast(obs, mean, var, np.array([[0, 3]]))[2][0] == 1 + 3 + 4
+    assert rc.raycast(obs, mean, var, np.array([[0, 3]]))[2][0] == 1 + 3 + 8
+    with pytest.raises(ValueError, match="prediction_stop_rule"):
+        FrontierRaycaster(obs.shape, ScoringConfig(prediction_stop_rule="sum"))
 
 
 def test_min_max():
