@@ -1,0 +1,59 @@
+"""Planning value of a predictor (issue 14, ``mapexrl.planning_value``): how well the prediction
+score ranks the frontiers of Nearest episodes by their realised gain, beside the utility score.
+
+Suite ``planning_value``: the committed ensemble, with the per-cell stop rule (the default: the
+figures' plain names) and with the accumulating rule (suffix ``_accumulate``). Suite
+``planning_value_held_out``: the building-held-out ensembles (suffix ``_held_out``), each test map
+scored with the ensemble that never saw its building. Any other predictor:
+``mapexrl.planning_value.planning_value(name_or_predictor)``.
+"""
+from __future__ import annotations
+
+from mapexrl.planning_value import PlanningValueConfig, planning_value
+from mapexrl.prediction.ensemble import DEFAULT_WEIGHTS
+
+from .core import fig
+
+#: issue 14's bars
+TARGETS = {
+    "frontier_rank_rho_prediction": ">= 0.60",
+    "frontier_rank_rho_utility": "<= frontier_rank_rho_prediction - 0.08",
+    "frontier_rank_rho_gap_ci_low": "> 0",
+    "frontier_rank_top1_prediction": ">= 0.65",
+    "prediction_visible_ratio": "0.7 - 1.3",
+    "predictor_free_unknown_mean_p": "<= 0.10",
+}
+UNITS = {
+    "frontier_rank_rho_prediction": "Spearman rho", "frontier_rank_rho_utility": "Spearman rho",
+    "frontier_rank_rho_gap_ci_low": "Spearman rho", "frontier_rank_top1_prediction": "fraction",
+    "prediction_visible_ratio": "ratio", "predictor_free_unknown_mean_p": "probability",
+    "frontier_rank_decisions": "decisions",
+}
+
+
+def scored(predictor, suffix: str = "", quick: bool = False) -> dict:
+    """The figures of ``predictor`` for both stop rules, named for results/benchmarks.json:
+    ``<figure><suffix>`` for the per-cell rule, ``<figure><suffix>_accumulate`` for the other."""
+    pv = PlanningValueConfig(starts_per_map=1, max_decisions=4) if quick else PlanningValueConfig()
+    out = {}
+    for rule, figs in planning_value(predictor, pv=pv).items():
+        tail = suffix + ("" if rule == "per_cell" else f"_{rule}")
+        for key, value in figs.items():
+            out[key + tail] = fig(value, UNITS[key], TARGETS.get(key) if rule == "per_cell" else None)
+    return out
+
+
+def run(quick: bool = False) -> dict:
+    if not (DEFAULT_WEIGHTS / "manifest.json").exists():
+        print(f"(no predictor weights in {DEFAULT_WEIGHTS}: planning-value benchmark skipped)")
+        return {}
+    return scored("ensemble", quick=quick)
+
+
+def run_held_out(quick: bool = False) -> dict:
+    from mapexrl.prediction.held_out import HELD_OUT_ROOT, test_buildings
+    missing = [b for b in test_buildings() if not (HELD_OUT_ROOT / b / "manifest.json").exists()]
+    if missing:
+        print(f"(no held-out ensembles for {', '.join(missing)} in {HELD_OUT_ROOT}: skipped)")
+        return {}
+    return scored("ensemble_held_out", suffix="_held_out", quick=quick)

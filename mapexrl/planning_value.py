@@ -1,0 +1,282 @@
+"""The planning-value benchmark (issue 14): how well a frontier score ranks the frontiers by what
+visiting them would actually teach the predicted map.
+
+Protocol (the same for every predictor):
+
+* Episodes: Nearest Frontier from the first ``starts_per_map`` (2) fixed evaluation starts of
+  each test map, with the predictor under test (Nearest ignores the prediction, so every
+  predictor is scored on the same trajectories, and so is every stop rule).
+* Decisions: every ``decision_every``-th (3rd) decision of an episode, counting from its first,
+  at most ``max_decisions`` (8) per episode, and only when it has at least ``min_candidates`` (4)
+  reachable candidates (``Decision.candidate``).
+* **Realised gain** of a candidate: the cells that one ground-truth LiDAR scan from its approach
+  cell sees, that are unknown now and that the current prediction has wrong under the metric's
+  tolerance (:func:`wrong_cells`), divided by the A* path length (metres, at least one cell).
+* Per decision, Spearman's rho between a score and the realised gain over the candidates; a
+  constant score ranks nothing and gets rho = 0; a decision whose gains are all equal is left out.
+  Figures average over decisions.
+
+Figures (names as in ``results/benchmarks.json``; :func:`figures`):
+
+* ``frontier_rank_rho_prediction`` / ``frontier_rank_rho_utility``: mean rho of the prediction
+  score / the utility score;
+* ``frontier_rank_rho_gap_ci_low``: lower end of the paired bootstrap 95 % CI (over decisions)
+  of the mean of rho_prediction - rho_utility;
+* ``frontier_rank_top1_prediction``: realised gain of the prediction score's best candidate
+  divided by the best realised gain, mean over decisions whose best gain is > 0;
+* ``prediction_visible_ratio``: median over candidates of (distinct cells visited by the
+  prediction score's raycast) / (distinct cells that raycast visits on the ground truth, i.e.
+  truly visible from the centre with the same 250 beams and 20 m);
+* ``predictor_free_unknown_mean_p``: mean predicted wall probability on the unknown cells that
+  are truly free and inside the building footprint (``Map.building_mask``), mean over decisions.
+
+``python -m mapexrl.planning_value --predictor NAME`` prints the figures for any predictor name
+of :mod:`mapexrl.predictors` (``ensemble``, ``ensemble:DIR``, ``ensemble_held_out``, ...);
+:func:`planning_value` takes a name, a ``Map -> Predictor`` factory or a predictor.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Sequence, Union
+
+import numpy as np
+from scipy import stats
+
+from .config import PREDICTION_STOP_RULES, Config
+from .evaluation import load_eval_starts
+from .grid import OCCUPIED, UNKNOWN
+from .lidar import Lidar
+from .maps import Map
+from .metrics import IoUMetric, dilate
+from .planners import NearestFrontier
+from .predictors import Predictor, make_predictor
+from .scoring import FrontierRaycaster
+from .simulator import Decision, Simulator
+from .sources import maps_for
+
+PredictorSpec = Union[str, Predictor, Callable[[Map], Predictor]]
+
+
+@dataclass(frozen=True)
+class PlanningValueConfig:
+    """The benchmark's protocol (module docstring); the defaults are issue 14's."""
+
+    starts_per_map: int = 2
+    """Nearest episodes per map, from the first fixed evaluation starts."""
+    decision_every: int = 3
+    """Sample decisions 0, k, 2k, ... of an episode."""
+    max_decisions: int = 8
+    """At most this many sampled decisions per episode."""
+    min_candidates: int = 4
+    """A decision is sampled only with at least this many reachable candidates."""
+    n_bootstrap: int = 10_000
+    """Resamples of the paired bootstrap CI."""
+    seed: int = 0
+    """Seed of the bootstrap."""
+    stop_rules: tuple[str, ...] = PREDICTION_STOP_RULES
+    """Prediction-score stop rules scored on the same decisions."""
+
+
+@dataclass
+class DecisionSample:
+    """What one sampled decision contributes; arrays run over its C candidates."""
+
+    map_id: str
+    start_index: int
+    decision: int
+    gain: np.ndarray
+    """float64 [C] realised gain (cells per metre)."""
+    utility: np.ndarray
+    """float64 [C] utility score."""
+    prediction: dict = field(default_factory=dict)
+    """stop rule -> float64 [C] prediction score (visible variance / path metres)."""
+    visited: dict = field(default_factory=dict)
+    """stop rule -> int64 [C] cells visited by the prediction raycast."""
+    truly_visible: np.ndarray | None = None
+    """int64 [C] cells the same raycast visits on the ground truth."""
+    free_unknown_mean_p: float = math.nan
+    """Mean predicted wall probability on unknown, truly free building cells."""
+
+
+def wrong_cells(mean: np.ndarray, observed: np.ndarray, metric: IoUMetric) -> np.ndarray:
+    """bool [H, W]: cells the IoU of SPEC section 5 counts against ``mean`` (float [H, W]) given
+    ``observed``: true walls with no predicted wall within the dilation (FN), and predicted walls
+    in a room with no true wall within it (FP). P_m as the metric builds it (observed cells take
+    their observed value)."""
+    unknown = observed == UNKNOWN
+    p_m = np.where(unknown, mean >= metric.cfg.occupied_threshold, observed == OCCUPIED)
+    p_d = dilate(p_m, metric.cfg.dilation_cells)
+    g = metric.ground_truth
+    return (g & ~p_d) | (~g & p_m & metric.valid & ~metric.ground_truth_dilated)
+
+
+def realised_gain(decision: Decision, lidar: Lidar, ground_truth: np.ndarray,
+                  wrong: np.ndarray) -> np.ndarray:
+    """float64 [K]: per frontier of ``decision``, the unknown cells that a ground-truth scan at
+    its approach cell sees and that are in ``wrong``, per metre of path (NaN off candidates)."""
+    out = np.full(len(decision), np.nan)
+    scratch = np.empty(ground_truth.shape, np.float32)  # the scan writes here; unused
+    unknown_wrong = ((decision.observed == UNKNOWN) & wrong).reshape(-1)
+    for k in np.flatnonzero(decision.candidate):
+        seen = lidar.scan(ground_truth, scratch, decision.approach[k])
+        cells = np.concatenate([seen.free, seen.hit])
+        out[k] = unknown_wrong[cells].sum() / max(decision.path_m[k], decision.resolution_m)
+    return out
+
+
+def spearman(score: np.ndarray, gain: np.ndarray) -> float:
+    """Spearman's rho of ``score`` against ``gain``; 0 for a constant score, NaN for constant
+    gains (nothing to rank) or fewer than two items."""
+    score, gain = np.asarray(score, float), np.asarray(gain, float)
+    if len(gain) < 2 or np.ptp(gain) == 0:
+        return math.nan
+    if np.ptp(score) == 0:
+        return 0.0
+    return float(stats.spearmanr(score, gain).statistic)
+
+
+def top1_ratio(score: np.ndarray, gain: np.ndarray) -> float:
+    """Realised gain of the best-scored item (first on ties) / the best gain; NaN when no gain."""
+    best = float(np.max(gain))
+    return float(gain[int(np.argmax(score))]) / best if best > 0 else math.nan
+
+
+def paired_bootstrap_ci(a: np.ndarray, b: np.ndarray, n: int = 10_000, seed: int = 0,
+                        level: float = 0.95) -> tuple[float, float]:
+    """Percentile CI of mean(a - b), resampling the pairs with replacement (seeded)."""
+    d = np.asarray(a, float) - np.asarray(b, float)
+    if len(d) == 0:
+        return math.nan, math.nan
+    rng = np.random.default_rng(seed)
+    means = d[rng.integers(0, len(d), size=(n, len(d)))].mean(axis=1)
+    lo, hi = np.quantile(means, [(1 - level) / 2, 1 - (1 - level) / 2])
+    return float(lo), float(hi)
+
+
+def _predictor_for(spec: PredictorSpec, m: Map) -> Predictor:
+    if isinstance(spec, str):
+        return make_predictor(spec, m)
+    if isinstance(spec, Predictor):
+        return spec
+    return spec(m)
+
+
+def _sample(sim: Simulator, d: Decision, raycasters: dict, truth: FrontierRaycaster,
+            lidar: Lidar, start_index: int, index: int) -> DecisionSample:
+    m = sim.map
+    c = d.candidate
+    wrong = wrong_cells(d.mean, d.observed, sim.metric)
+    gain = realised_gain(d, lidar, m.ground_truth, wrong)[c]
+    centres = d.centres[c]
+    path_m = np.maximum(d.path_m[c], d.resolution_m)
+    s = DecisionSample(map_id=m.map_id, start_index=start_index, decision=index, gain=gain,
+                       utility=d.utility[c])
+    for rule, rc in raycasters.items():
+        _, var, visited = rc.raycast(d.observed, d.mean, d.variance, centres)
+        s.prediction[rule] = var / path_m
+        s.visited[rule] = visited
+    truth_mean = m.ground_truth.astype(np.float32)
+    s.truly_visible = truth.raycast(d.observed, truth_mean, truth_mean, centres)[2]
+    free_unknown = (d.observed == UNKNOWN) & ~m.ground_truth & m.building_mask
+    if free_unknown.any():
+        s.free_unknown_mean_p = float(np.mean(d.mean[free_unknown]))
+    return s
+
+
+def collect(predictor: PredictorSpec, maps_: Sequence[Map], starts: dict, cfg: Config = Config(),
+            pv: PlanningValueConfig = PlanningValueConfig(), progress: bool = True
+            ) -> list[DecisionSample]:
+    """Run the Nearest episodes and sample their decisions (module docstring).
+
+    Args:
+        predictor: a predictor name, a ``Map -> Predictor`` factory, or a predictor.
+        maps_: the maps; ``starts``: map id -> int [n, 2] start cells (the first
+            ``pv.starts_per_map`` are used).
+        cfg: the simulator's configuration (its scoring rule is replaced by ``pv.stop_rules``).
+    """
+    from tqdm.auto import tqdm
+
+    samples: list[DecisionSample] = []
+    jobs = [(m, i, s) for m in maps_ for i, s in enumerate(np.asarray(starts[m.map_id])[:pv.starts_per_map])]
+    for m, i, start in tqdm(jobs, desc="planning value: Nearest episodes", disable=not progress,
+                            unit="ep"):
+        sim = Simulator(m, _predictor_for(predictor, m), cfg)
+        raycasters = {rule: FrontierRaycaster(m.shape, dataclasses.replace(
+            cfg.scoring, prediction_stop_rule=rule), m.resolution_m) for rule in pv.stop_rules}
+        truth = FrontierRaycaster(m.shape, dataclasses.replace(
+            cfg.scoring, prediction_stop_rule="per_cell"), m.resolution_m)
+        lidar = Lidar(m.shape, cfg.lidar, cfg.grid)
+        planner = NearestFrontier()
+        sim.reset(start)
+        taken = 0
+        while taken < pv.max_decisions:
+            d = sim.decide()
+            if d is None:
+                break
+            index = sim.decisions - 1
+            if index % pv.decision_every == 0 and d.candidate.sum() >= pv.min_candidates:
+                samples.append(_sample(sim, d, raycasters, truth, lidar, i, index))
+                taken += 1
+            sim.drive(d, planner.choose(d))
+    return samples
+
+
+def figures(samples: Sequence[DecisionSample], rule: str = "per_cell",
+            pv: PlanningValueConfig = PlanningValueConfig()) -> dict[str, float]:
+    """The benchmark's figures (module docstring) for one stop rule, plus the number of
+    decisions they rest on (``frontier_rank_decisions``)."""
+    rho_p, rho_u, top1, ratios, free_p = [], [], [], [], []
+    for s in samples:
+        rp, ru = spearman(s.prediction[rule], s.gain), spearman(s.utility, s.gain)
+        if not math.isnan(rp):
+            rho_p.append(rp)
+            rho_u.append(ru)
+        t = top1_ratio(s.prediction[rule], s.gain)
+        if not math.isnan(t):
+            top1.append(t)
+        ratios.append(s.visited[rule] / np.maximum(s.truly_visible, 1))
+        free_p.append(s.free_unknown_mean_p)
+    lo, _ = paired_bootstrap_ci(np.array(rho_p), np.array(rho_u), pv.n_bootstrap, pv.seed)
+    nan = math.nan
+    return {
+        "frontier_rank_rho_prediction": float(np.mean(rho_p)) if rho_p else nan,
+        "frontier_rank_rho_utility": float(np.mean(rho_u)) if rho_u else nan,
+        "frontier_rank_rho_gap_ci_low": lo,
+        "frontier_rank_top1_prediction": float(np.mean(top1)) if top1 else nan,
+        "prediction_visible_ratio": float(np.median(np.concatenate(ratios))) if ratios else nan,
+        "predictor_free_unknown_mean_p": float(np.nanmean(free_p)) if free_p else nan,
+        "frontier_rank_decisions": float(len(rho_p)),
+    }
+
+
+def planning_value(predictor: PredictorSpec = "ensemble", maps_: Sequence[Map] | None = None,
+                   cfg: Config = Config(), pv: PlanningValueConfig = PlanningValueConfig(),
+                   progress: bool = True) -> dict[str, dict[str, float]]:
+    """Score ``predictor`` (a name such as ``"ensemble"``, ``"ensemble:DIR"``,
+    ``"ensemble_held_out"``, a ``Map -> Predictor`` factory, or a predictor) on the test maps
+    (or ``maps_``, drawing starts for maps without fixed ones). Returns stop rule -> figures."""
+    if maps_ is None:
+        maps_ = maps_for("test").maps
+    starts = load_eval_starts(maps_, n=pv.starts_per_map)
+    samples = collect(predictor, maps_, starts, cfg, pv, progress)
+    return {rule: figures(samples, rule, pv) for rule in pv.stop_rules}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m mapexrl.planning_value",
+                                 description="Planning-value figures of a predictor (issue 14).")
+    ap.add_argument("--predictor", default="ensemble",
+                    help="predictor name: ensemble, ensemble:DIR, ensemble_held_out, ...")
+    args = ap.parse_args(argv)
+    for rule, figs in planning_value(args.predictor).items():
+        print(f"stop rule {rule}:")
+        for k, v in figs.items():
+            print(f"  {k}: {v:.4g}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
