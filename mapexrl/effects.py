@@ -1,0 +1,104 @@
+"""The effect of one code change on record by itself: paired differences between two evaluation
+folders (same method, map and start), per map and combined, and how many episodes left the
+building (a pose in ``Map.exterior``).
+
+    python -m mapexrl.effects   # -> results/effects/README.md (the pairs of EFFECTS below)
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .config import REPO_ROOT
+from .evaluation import load_episode, load_rows, row_key
+from .maps import load_map
+from .tables import COMBINED, df_to_markdown, map_label, mean_ci
+
+EFFECTS_DIR = REPO_ROOT / "results" / "effects"
+
+#: (title, before folder, after folder, what changed), folders under results/effects/
+EFFECTS = [
+    ("The robot stays in the building (issue 14 item 0)", "exterior_before", "exterior_after",
+     "base code 0a0eef2 -> 0665d2e: the free space outside the building is not drivable and holds "
+     "no frontier"),
+    ("Per-cell stop rule of the prediction score (issue 14 item 1)", "exterior_after", "stop_rule",
+     "0665d2e -> f40fb14: a beam stops at the first cell with mean >= 0.8 instead of where the "
+     "summed mean reaches 0.8"),
+]
+
+
+def short_method(name: str) -> str:
+    """``tools.diagnostic_planners:UtilityGreedy`` -> ``utility_greedy``; other names unchanged."""
+    if ":" not in name:
+        return name
+    cls = name.rpartition(":")[2]
+    return "".join("_" + ch.lower() if ch.isupper() and i else ch.lower()
+                   for i, ch in enumerate(cls))
+
+
+def left_building(folder: Path, rows: pd.DataFrame, data_dir=None) -> pd.Series:
+    """bool per row: some pose of the episode's trajectory lies in its map's exterior."""
+    ext = {m: load_map(m, data_dir).exterior for m in rows["map"].unique()}
+    out = []
+    for row in rows.itertuples():
+        t = load_episode(folder, row_key(row))["trajectory"].astype(np.int64)
+        out.append(bool(ext[row.map][t[:, 0], t[:, 1]].any()))
+    return pd.Series(out, index=rows.index)
+
+
+def paired(before: Path, after: Path, metric: str = "reward", data_dir=None) -> pd.DataFrame:
+    """One row per (method, map and Combined): means before / after, the paired difference with
+    its 95 % t interval, n, and the episodes with a pose outside the building before / after."""
+    frames = {}
+    for name, folder in (("before", before), ("after", after)):
+        df = load_rows(folder)
+        df["left_building"] = left_building(folder, df, data_dir)
+        frames[name] = df.set_index(["method", "map", "start_index"])
+    common = frames["before"].index.intersection(frames["after"].index)
+    b, a = frames["before"].loc[common], frames["after"].loc[common]
+    rows = []
+    for method in dict.fromkeys(common.get_level_values("method")):
+        maps_ = sorted(set(b.loc[method].index.get_level_values("map")), key=map_label)
+        for label, sel in [(map_label(m), [m]) for m in maps_] + [(COMBINED, maps_)]:
+            bb = b.loc[method].loc[sel]
+            aa = a.loc[method].loc[sel]
+            mean, ci, n = mean_ci(aa[metric] - bb[metric])
+            rows.append({"method": short_method(method), "map": label,
+                         f"{metric} before": bb[metric].mean(), f"{metric} after": aa[metric].mean(),
+                         "paired difference": mean, "ci95": ci, "n": n,
+                         "left building before": int(bb["left_building"].sum()),
+                         "left building after": int(aa["left_building"].sum())})
+    return pd.DataFrame(rows)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m mapexrl.effects", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", help="folder of maps in MapEx format")
+    args = ap.parse_args(argv)
+    parts = ["# Effects of single changes, paired (same method, map and start)\n",
+             "Written by `python -m mapexrl.effects`. Each folder below holds the episodes of "
+             "`python -m mapexrl evaluate` (its `command.txt` and `config.json` beside them), run "
+             "on the code named, with the committed ensemble (`--predictor ensemble`) on the 75 "
+             "test episodes. Paired difference = after - before, mean and 95 % t interval over "
+             "the episodes. *Left building*: episodes with a pose in the free space outside the "
+             "building (`Map.exterior`).\n"]
+    for title, before, after, what in EFFECTS:
+        if not (EFFECTS_DIR / before / "episodes.csv").exists() or \
+                not (EFFECTS_DIR / after / "episodes.csv").exists():
+            print(f"({before} or {after} not evaluated yet: {title} left out)")
+            continue
+        table = paired(EFFECTS_DIR / before, EFFECTS_DIR / after, data_dir=args.data)
+        parts.append(f"## {title}\n\n`{before}` -> `{after}`: {what}.\n\n"
+                     + df_to_markdown(table, digits=1, index=False) + "\n")
+    text = "\n".join(parts)
+    (EFFECTS_DIR / "README.md").write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

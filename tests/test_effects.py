@@ -1,0 +1,44 @@
+"""Paired effects between two evaluation folders (mapexrl.effects), on a tiny map written to disk."""
+import json
+
+import numpy as np
+import pytest
+
+from mapexrl import effects
+
+
+def _folder(root, name, rewards, trajectories):
+    folder = root / name / "episodes"
+    folder.mkdir(parents=True)
+    for i, (reward, traj) in enumerate(zip(rewards, trajectories)):
+        for method in ("nearest", "tools.diagnostic_planners:UtilityGreedy"):
+            row = {"method": method, "map": "tiny", "start_index": i, "reward": reward}
+            key = f"{method.replace('.', '-').replace(':', '-')}__tiny__{i:02d}"
+            np.savez_compressed(folder / f"{key}.npz", trajectory=np.asarray(traj, np.int16),
+                                iou_curve=np.zeros((0, 3)), goals=np.zeros((0, 3), np.int32))
+            (folder / f"{key}.json").write_text(json.dumps(row))
+    return root / name
+
+
+def test_paired_effects_and_leaving_the_building(tmp_path):
+    # raw MapEx arrays at 0.05 m: a room with an opening in its bottom wall, free space outside
+    occ = np.full((60, 80), 254, np.uint8)
+    occ[[10, 40], 10:70] = 0
+    occ[10:41, [10, 69]] = 0
+    occ[40, 30:40] = 254
+    valid = np.zeros_like(occ)
+    valid[11:40, 11:69] = 1
+    (tmp_path / "maps" / "tiny").mkdir(parents=True)
+    np.save(tmp_path / "maps" / "tiny" / "occ_map.npy", occ)
+    np.save(tmp_path / "maps" / "tiny" / "valid_space.npy", valid)
+    inside, outside = [(10, 20), (12, 20)], [(10, 20), (27, 17)]  # 0.1 m cells; row 27 is outside
+    before = _folder(tmp_path, "before", [100.0, 200.0, 300.0], [outside, inside, inside])
+    after = _folder(tmp_path, "after", [110.0, 230.0, 300.0], [inside, inside, inside])
+    t = effects.paired(before, after, data_dir=tmp_path / "maps")
+    assert set(t["method"]) == {"nearest", "utility_greedy"}
+    row = t[(t["method"] == "nearest") & (t["map"] == "Combined")].iloc[0]
+    assert row["reward before"] == pytest.approx(200) and row["reward after"] == pytest.approx(640 / 3)
+    assert row["paired difference"] == pytest.approx(40 / 3) and row["n"] == 3
+    assert (row["left building before"], row["left building after"]) == (1, 0)
+    assert effects.short_method("tools.diagnostic_planners:PredictionGreedy") == "prediction_greedy"
+    assert effects.short_method("mapex") == "mapex"
