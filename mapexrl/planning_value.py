@@ -116,12 +116,17 @@ def wrong_cells(mean: np.ndarray, observed: np.ndarray, metric: IoUMetric) -> np
 def realised_gain(decision: Decision, lidar: Lidar, ground_truth: np.ndarray,
                   wrong: np.ndarray) -> np.ndarray:
     """float64 [K]: per frontier of ``decision``, the unknown cells that a ground-truth scan at
-    its approach cell sees and that are in ``wrong``, per metre of path (NaN off candidates)."""
+    its approach cell sees and that are in ``wrong``, per metre of path (NaN off candidates).
+    An approach cell may be unknown; where it is a true wall the scan is made from the frontier
+    centre (a free cell) instead."""
     out = np.full(len(decision), np.nan)
     scratch = np.empty(ground_truth.shape, np.float32)  # the scan writes here; unused
     unknown_wrong = ((decision.observed == UNKNOWN) & wrong).reshape(-1)
     for k in np.flatnonzero(decision.candidate):
-        seen = lidar.scan(ground_truth, scratch, decision.approach[k])
+        pose = decision.approach[k]
+        if ground_truth[pose[0], pose[1]]:  # an unknown approach cell that is a wall: the robot
+            pose = decision.centres[k]      # stops short of it; scan from the (free) centre
+        seen = lidar.scan(ground_truth, scratch, pose)
         cells = np.concatenate([seen.free, seen.hit])
         out[k] = unknown_wrong[cells].sum() / max(decision.path_m[k], decision.resolution_m)
     return out

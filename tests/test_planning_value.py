@@ -66,6 +66,16 @@ def test_realised_gain_against_a_slow_scan(small_map):
         assert gain[k] == pytest.approx(want, rel=1e-12)
     # the observed-only prediction misses every unseen wall: visiting frontiers shows some
     assert gain[d.candidate].max() > 0
+    # an approach cell that is an unknown true wall: the scan is made from the centre
+    k = int(np.flatnonzero(d.candidate)[0])
+    from_centre = d.approach.copy()
+    from_centre[k] = d.centres[k]
+    d.approach = from_centre
+    want = pv.realised_gain(d, lidar, g, wrong)[k]
+    walls = np.argwhere(g & (d.observed == UNKNOWN))
+    d.approach = from_centre.copy()
+    d.approach[k] = walls[0]
+    assert pv.realised_gain(d, lidar, g, wrong)[k] == want
     # a prediction with nothing wrong has nothing to gain
     none_wrong = np.zeros(m.shape, bool)
     assert (pv.realised_gain(d, lidar, g, none_wrong)[d.candidate] == 0).all()
