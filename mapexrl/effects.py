@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 import pandas as pd
@@ -17,14 +18,19 @@ from .evaluation import load_episode, load_rows, row_key
 from .maps import load_map
 from .tables import COMBINED, df_to_markdown, map_label, mean_ci
 
-EFFECTS_DIR = REPO_ROOT / "results" / "effects"
+RESULTS = REPO_ROOT / "results"
+EFFECTS_DIR = RESULTS / "effects"
 
-#: (title, before folder, after folder, what changed), folders under results/effects/
+#: (title, before folders, after folders, what changed); folders under results/, an episode
+#: found in several is taken from the first
 EFFECTS = [
-    ("The robot stays in the building (issue 14 item 0)", "exterior_before", "exterior_after",
+    ("The robot stays in the building (issue 14 item 0)", ["effects/exterior_before"],
+     ["effects/exterior_after"],
      "base code 0a0eef2 -> 0665d2e: the free space outside the building is not drivable and holds "
      "no frontier"),
-    ("Per-cell stop rule of the prediction score (issue 14 item 1)", "exterior_after", "stop_rule",
+    ("Per-cell stop rule of the prediction score (issue 14 item 1)",
+     ["effects/exterior_after", "evaluation/ensemble", "diagnostics/slot_rules"],
+     ["effects/stop_rule"],
      "0665d2e -> f40fb14: a beam stops at the first cell with mean >= 0.8 instead of where the "
      "summed mean reaches 0.8"),
 ]
@@ -49,14 +55,32 @@ def left_building(folder: Path, rows: pd.DataFrame, data_dir=None) -> pd.Series:
     return pd.Series(out, index=rows.index)
 
 
-def paired(before: Path, after: Path, metric: str = "reward", data_dir=None) -> pd.DataFrame:
-    """One row per (method, map and Combined): means before / after, the paired difference with
-    its 95 % t interval, n, and the episodes with a pose outside the building before / after."""
-    frames = {}
-    for name, folder in (("before", before), ("after", after)):
+def _rows(folders: Sequence[Path], data_dir=None) -> pd.DataFrame:
+    """The finished rows of ``folders`` (an episode in several: the first folder's), with the
+    folder each came from and whether it left the building."""
+    parts = []
+    for folder in folders:
         df = load_rows(folder)
+        if not len(df):
+            continue
         df["left_building"] = left_building(folder, df, data_dir)
-        frames[name] = df.set_index(["method", "map", "start_index"])
+        folder = folder.resolve()
+        df["folder"] = str(folder.relative_to(RESULTS) if folder.is_relative_to(RESULTS)
+                           else folder.name)
+        parts.append(df)
+    df = pd.concat(parts, ignore_index=True)
+    return df.drop_duplicates(["method", "map", "start_index"]).set_index(
+        ["method", "map", "start_index"])
+
+
+def paired(before: Path | Sequence[Path], after: Path | Sequence[Path], metric: str = "reward",
+           data_dir=None) -> pd.DataFrame:
+    """One row per (method, map and Combined) over the episodes finished in both: means before
+    / after, the paired difference with its 95 % t interval, n, the episodes with a pose
+    outside the building before / after, the pairs whose episode seeds differ (harmless for
+    deterministic planners), and the folders the "before" episodes came from."""
+    frames = {name: _rows([folders] if isinstance(folders, Path) else folders, data_dir)
+              for name, folders in (("before", before), ("after", after))}
     common = frames["before"].index.intersection(frames["after"].index)
     b, a = frames["before"].loc[common], frames["after"].loc[common]
     rows = []
@@ -70,7 +94,9 @@ def paired(before: Path, after: Path, metric: str = "reward", data_dir=None) -> 
                          f"{metric} before": bb[metric].mean(), f"{metric} after": aa[metric].mean(),
                          "paired difference": mean, "ci95": ci, "n": n,
                          "left building before": int(bb["left_building"].sum()),
-                         "left building after": int(aa["left_building"].sum())})
+                         "left building after": int(aa["left_building"].sum()),
+                         "seeds differ": int((bb["seed"] != aa["seed"]).sum()),
+                         "before from": ", ".join(sorted(set(bb["folder"])))})
     return pd.DataFrame(rows)
 
 
@@ -87,12 +113,13 @@ def main(argv=None) -> int:
              "the episodes. *Left building*: episodes with a pose in the free space outside the "
              "building (`Map.exterior`).\n"]
     for title, before, after, what in EFFECTS:
-        if not (EFFECTS_DIR / before / "episodes.csv").exists() or \
-                not (EFFECTS_DIR / after / "episodes.csv").exists():
-            print(f"({before} or {after} not evaluated yet: {title} left out)")
+        missing = [f for f in before + after if not (RESULTS / f / "episodes").is_dir()]
+        if missing:
+            print(f"({', '.join(missing)} not evaluated yet: {title} left out)")
             continue
-        table = paired(EFFECTS_DIR / before, EFFECTS_DIR / after, data_dir=args.data)
-        parts.append(f"## {title}\n\n`{before}` -> `{after}`: {what}.\n\n"
+        table = paired([RESULTS / f for f in before], [RESULTS / f for f in after],
+                       data_dir=args.data)
+        parts.append(f"## {title}\n\n{' + '.join(before)} -> {' + '.join(after)}: {what}.\n\n"
                      + df_to_markdown(table, digits=1, index=False) + "\n")
     text = "\n".join(parts)
     (EFFECTS_DIR / "README.md").write_text(text)

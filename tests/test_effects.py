@@ -12,7 +12,7 @@ def _folder(root, name, rewards, trajectories):
     folder.mkdir(parents=True)
     for i, (reward, traj) in enumerate(zip(rewards, trajectories)):
         for method in ("nearest", "tools.diagnostic_planners:UtilityGreedy"):
-            row = {"method": method, "map": "tiny", "start_index": i, "reward": reward}
+            row = {"method": method, "map": "tiny", "start_index": i, "reward": reward, "seed": i}
             key = f"{method.replace('.', '-').replace(':', '-')}__tiny__{i:02d}"
             np.savez_compressed(folder / f"{key}.npz", trajectory=np.asarray(traj, np.int16),
                                 iou_curve=np.zeros((0, 3)), goals=np.zeros((0, 3), np.int32))
@@ -40,5 +40,11 @@ def test_paired_effects_and_leaving_the_building(tmp_path):
     assert row["reward before"] == pytest.approx(200) and row["reward after"] == pytest.approx(640 / 3)
     assert row["paired difference"] == pytest.approx(40 / 3) and row["n"] == 3
     assert (row["left building before"], row["left building after"]) == (1, 0)
+    assert row["seeds differ"] == 0 and row["before from"] == "before"
+    # where two "before" folders hold an episode, the first one's is taken
+    extra = _folder(tmp_path, "extra", [0.0, 0.0, 0.0, 400.0], [inside] * 4)
+    t = effects.paired([before, extra], after, data_dir=tmp_path / "maps")
+    row = t[(t["method"] == "nearest") & (t["map"] == "Combined")].iloc[0]
+    assert row["reward before"] == pytest.approx(200) and row["before from"] == "before"
     assert effects.short_method("tools.diagnostic_planners:PredictionGreedy") == "prediction_greedy"
     assert effects.short_method("mapex") == "mapex"
