@@ -26,7 +26,8 @@ TARGETS = {
 UNITS = {
     "frontier_rank_rho_prediction": "Spearman rho", "frontier_rank_rho_utility": "Spearman rho",
     "frontier_rank_rho_gap_ci_low": "Spearman rho", "frontier_rank_top1_prediction": "fraction",
-    "prediction_visible_ratio": "ratio", "predictor_free_unknown_mean_p": "probability",
+    "prediction_visible_ratio": "ratio", "prediction_visible_unknown_ratio": "ratio",
+    "predictor_free_unknown_mean_p": "probability",
     "frontier_rank_decisions": "decisions",
 }
 

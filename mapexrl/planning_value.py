@@ -26,7 +26,9 @@ Figures (names as in ``results/benchmarks.json``; :func:`figures`):
   divided by the best realised gain, mean over decisions whose best gain is > 0;
 * ``prediction_visible_ratio``: median over candidates of (distinct cells visited by the
   prediction score's raycast) / (distinct cells that raycast visits on the ground truth, i.e.
-  truly visible from the centre with the same 250 beams and 20 m);
+  truly visible from the centre with the same 250 beams and 20 m), known cells included;
+  ``prediction_visible_unknown_ratio``: the same with the cells unknown now only (those whose
+  variance the score can count);
 * ``predictor_free_unknown_mean_p``: mean predicted wall probability on the unknown cells that
   are truly free and inside the building footprint (``Map.building_mask``), mean over decisions.
 
@@ -94,9 +96,9 @@ class DecisionSample:
     prediction: dict = field(default_factory=dict)
     """stop rule -> float64 [C] prediction score (visible variance / path metres)."""
     visited: dict = field(default_factory=dict)
-    """stop rule -> int64 [C] cells visited by the prediction raycast."""
+    """stop rule -> int64 [C, 2] cells visited by the prediction raycast (all, unknown now)."""
     truly_visible: np.ndarray | None = None
-    """int64 [C] cells the same raycast visits on the ground truth."""
+    """int64 [C, 2] cells the same raycast visits on the ground truth (all, unknown now)."""
     free_unknown_mean_p: float = math.nan
     """Mean predicted wall probability on unknown, truly free building cells."""
 
@@ -233,7 +235,7 @@ def figures(samples: Sequence[DecisionSample], rule: str = "per_cell",
             pv: PlanningValueConfig = PlanningValueConfig()) -> dict[str, float]:
     """The benchmark's figures (module docstring) for one stop rule, plus the number of
     decisions they rest on (``frontier_rank_decisions``)."""
-    rho_p, rho_u, top1, ratios, free_p = [], [], [], [], []
+    rho_p, rho_u, top1, ratios, ratios_unknown, free_p = [], [], [], [], [], []
     for s in samples:
         rp, ru = spearman(s.prediction[rule], s.gain), spearman(s.utility, s.gain)
         if not math.isnan(rp):
@@ -242,7 +244,9 @@ def figures(samples: Sequence[DecisionSample], rule: str = "per_cell",
         t = top1_ratio(s.prediction[rule], s.gain)
         if not math.isnan(t):
             top1.append(t)
-        ratios.append(s.visited[rule] / np.maximum(s.truly_visible, 1))
+        ratio = s.visited[rule] / np.maximum(s.truly_visible, 1)
+        ratios.append(ratio[:, 0])
+        ratios_unknown.append(ratio[:, 1])
         free_p.append(s.free_unknown_mean_p)
     lo, _ = paired_bootstrap_ci(np.array(rho_p), np.array(rho_u), pv.n_bootstrap, pv.seed)
     nan = math.nan
@@ -252,6 +256,8 @@ def figures(samples: Sequence[DecisionSample], rule: str = "per_cell",
         "frontier_rank_rho_gap_ci_low": lo,
         "frontier_rank_top1_prediction": float(np.mean(top1)) if top1 else nan,
         "prediction_visible_ratio": float(np.median(np.concatenate(ratios))) if ratios else nan,
+        "prediction_visible_unknown_ratio":
+            float(np.median(np.concatenate(ratios_unknown))) if ratios else nan,
         "predictor_free_unknown_mean_p": float(np.nanmean(free_p)) if free_p else nan,
         "frontier_rank_decisions": float(len(rho_p)),
     }

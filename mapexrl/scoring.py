@@ -47,8 +47,9 @@ from .lidar import _beam_offset, beam_directions, beam_steps
 def _raycast_scores(observed, mean, variance, centres, dr, dc, steps, stop_p, accumulate, stamp,
                     unknown_out, variance_out, visited_out):
     """Per centre: distinct unknown cells visible on ``observed``, and the variance sum over
-    (and the number of) the distinct cells visited by the probabilistic raycast on ``mean``
-    (``accumulate``: the summed-probability stop, else the per-cell stop)."""
+    (and the number of, all / unknown on ``observed``) the distinct cells visited by the
+    probabilistic raycast on ``mean`` (``accumulate``: the summed-probability stop, else the
+    per-cell stop)."""
     H, W = observed.shape
     sid = stamp.max()
     for f in range(centres.shape[0]):
@@ -85,6 +86,7 @@ def _raycast_scores(observed, mean, variance, centres, dr, dc, steps, stop_p, ac
         stamp[r0, c0] = sid
         total = np.float64(variance[r0, c0])
         visited = 1
+        visited_unknown = 1 if observed[r0, c0] == UNKNOWN else 0
         n_beams = dr.shape[0] if mean[r0, c0] < stop_p else 0
         for k in range(n_beams):
             pr = r0
@@ -101,6 +103,8 @@ def _raycast_scores(observed, mean, variance, centres, dr, dc, steps, stop_p, ac
                     stamp[r, c] = sid
                     total += variance[r, c]
                     visited += 1
+                    if observed[r, c] == UNKNOWN:
+                        visited_unknown += 1
                 if accumulate:
                     acc += mean[r, c]
                     if acc >= stop_p:
@@ -110,7 +114,8 @@ def _raycast_scores(observed, mean, variance, centres, dr, dc, steps, stop_p, ac
                 pr = r
                 pc = c
         variance_out[f] = total
-        visited_out[f] = visited
+        visited_out[f, 0] = visited
+        visited_out[f, 1] = visited_unknown
     return sid
 
 
@@ -137,11 +142,12 @@ class FrontierRaycaster:
     def raycast(self, observed: np.ndarray, mean: np.ndarray, variance: np.ndarray,
                 centres: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(visible unknown cells int64 [K], visible variance sum float64 [K], distinct cells
-        visited by the probabilistic raycast int64 [K], its centre included)."""
+        visited by the probabilistic raycast int64 [K, 2]: all of them, its centre included,
+        and those unknown on ``observed``)."""
         centres = np.ascontiguousarray(np.asarray(centres, dtype=np.int64).reshape(-1, 2))
         unknown = np.zeros(len(centres), dtype=np.int64)
         var = np.zeros(len(centres), dtype=np.float64)
-        visited = np.zeros(len(centres), dtype=np.int64)
+        visited = np.zeros((len(centres), 2), dtype=np.int64)
         if len(centres):
             sid = _raycast_scores(observed, np.ascontiguousarray(mean, dtype=np.float32),
                                   np.ascontiguousarray(variance, dtype=np.float32), centres,

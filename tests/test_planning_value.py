@@ -123,7 +123,8 @@ def test_figures_from_hand_made_samples():
     def sample(pred, util, visited, truth, p):
         return pv.DecisionSample("m", 0, 0, gain, np.asarray(util, float),
                                  {"per_cell": np.asarray(pred, float)},
-                                 {"per_cell": np.asarray(visited)}, np.asarray(truth), p)
+                                 {"per_cell": np.stack([visited, np.asarray(visited) // 5], 1)},
+                                 np.stack([truth, np.asarray(truth) // 10], 1), p)
 
     samples = [sample([0, 1, 2, 3], [3, 2, 1, 0], [10, 10, 10, 10], [10, 20, 40, 10], 0.2),
                sample([0, 1, 3, 2], [0, 1, 2, 3], [5, 5, 5, 5], [10, 10, 10, 10], 0.4)]
@@ -132,6 +133,8 @@ def test_figures_from_hand_made_samples():
     assert f["frontier_rank_rho_utility"] == pytest.approx(0.0)
     assert f["frontier_rank_top1_prediction"] == pytest.approx((1.0 + 2 / 3) / 2)
     assert f["prediction_visible_ratio"] == pytest.approx(0.5)  # median of 1, .5, .25, 1, .5 x4
+    # unknown cells: 2/1, 2/2, 2/4, 2/1 and 1/1 x4 -> median 1
+    assert f["prediction_visible_unknown_ratio"] == pytest.approx(1.0)
     assert f["predictor_free_unknown_mean_p"] == pytest.approx(0.3)
     assert f["frontier_rank_decisions"] == 2
     # gaps 2.0 and -0.2: a resample of two draws is both -0.2 with probability 1/4 > 2.5 %
@@ -150,7 +153,7 @@ def test_protocol_on_a_small_map(small_map):
         assert set(s.prediction) == {"per_cell", "accumulate"}
         # the per-cell beam never stops earlier than the accumulating one
         assert (s.visited["per_cell"] >= s.visited["accumulate"]).all()
-        assert (s.truly_visible >= 1).all()
+        assert (s.truly_visible[:, 0] >= 1).all() and (s.truly_visible[:, 0] >= s.truly_visible[:, 1]).all()
     for i in (0, 1):
         assert sum(s.start_index == i for s in samples) <= 8
     # a name, a factory and an instance give the same figures

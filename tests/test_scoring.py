@@ -30,8 +30,9 @@ def test_raycasts_match_reference(seed, rule):
         assert unknown[k] == reference.visible_unknown(obs, f, rc.dr, rc.dc, rc.steps)
         assert visible_var[k] == pytest.approx(
             reference.visible_variance(mean, var, f, rc.dr, rc.dc, rc.steps, 0.8, rule), rel=1e-9)
-        assert visited[k] == len(reference.prediction_raycast(mean, f, rc.dr, rc.dc, rc.steps,
-                                                              0.8, rule))
+        seen = reference.prediction_raycast(mean, f, rc.dr, rc.dc, rc.steps, 0.8, rule)
+        assert visited[k, 0] == len(seen)
+        assert visited[k, 1] == sum(obs[r, c] == UNKNOWN for r, c in seen)
     # the stamp buffer carries over calls: a second call gives the same numbers
     u2, v2 = rc.visible(obs, mean, var, centres)
     assert np.array_equal(unknown, u2) and np.array_equal(visible_var, v2)
@@ -63,8 +64,8 @@ def test_hand_built_raycast():
     # 4th cell (sum 1.0), the per-cell one runs to the end of the range; cells: centre + the
     # 3 known cells to the left + those to the right
     mean[0, 4:] = 0.25
-    assert acc.raycast(obs, mean, var, np.array([[0, 3]]))[2][0] == 1 + 3 + 4
-    assert rc.raycast(obs, mean, var, np.array([[0, 3]]))[2][0] == 1 + 3 + 8
+    assert acc.raycast(obs, mean, var, np.array([[0, 3]]))[2][0].tolist() == [1 + 3 + 4, 4]
+    assert rc.raycast(obs, mean, var, np.array([[0, 3]]))[2][0].tolist() == [1 + 3 + 8, 8]
     with pytest.raises(ValueError, match="prediction_stop_rule"):
         FrontierRaycaster(obs.shape, ScoringConfig(prediction_stop_rule="sum"))
 
