@@ -32,7 +32,9 @@ EFFECTS = [
      ["effects/exterior_after", "evaluation/ensemble", "diagnostics/slot_rules"],
      ["effects/stop_rule"],
      "0665d2e -> f40fb14: a beam stops at the first cell with mean >= 0.8 instead of where the "
-     "summed mean reaches 0.8"),
+     "summed mean reaches 0.8. Maps 4 and 5 have no exterior, so there 0665d2e runs the base "
+     "code, whose episodes equal the committed ones (effects/exterior_before/source.txt): those "
+     "are the baseline. Map 3 was not rerun with the stop rule (time)"),
 ]
 
 
@@ -108,10 +110,12 @@ def main(argv=None) -> int:
     parts = ["# Effects of single changes, paired (same method, map and start)\n",
              "Written by `python -m mapexrl.effects`. Each folder below holds the episodes of "
              "`python -m mapexrl evaluate` (its `command.txt` and `config.json` beside them), run "
-             "on the code named, with the committed ensemble (`--predictor ensemble`) on the 75 "
-             "test episodes. Paired difference = after - before, mean and 95 % t interval over "
-             "the episodes. *Left building*: episodes with a pose in the free space outside the "
-             "building (`Map.exterior`).\n"]
+             "on the code named, with the committed ensemble (`--predictor ensemble`) on the test "
+             "maps' fixed starts; `source.txt` in each folder lists its invocations and which "
+             "were stopped early. Rows pair the episodes finished on both sides (n). Paired "
+             "difference = after - before, mean and 95 % t interval over the episodes. *Left "
+             "building*: episodes with a pose in the free space outside the building "
+             "(`Map.exterior`). *Before from*: the folder of the baseline episodes.\n"]
     for title, before, after, what in EFFECTS:
         missing = [f for f in before + after if not (RESULTS / f / "episodes").is_dir()]
         if missing:
