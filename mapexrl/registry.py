@@ -9,7 +9,7 @@ Methods (``evaluate --methods``):
 | name | what |
 |---|---|
 | a key of :data:`mapexrl.planners.RULES` | a rule planner (``nearest``, ``random``, ``mapex``, ``utility_greedy``, ...) |
-| ``mapexrl``, ``no_pred``, ``motion_primitive`` | a trained policy (:mod:`mapexrl.rl.agents`), from ``weights/policies`` or ``--policy-dir`` |
+| ``mapexrl``, ``no_pred``, ``motion_primitive``, ``mapexrl_plus``, ``no_pred_plus`` | a trained policy (:mod:`mapexrl.rl.agents`), from ``weights/policies`` or ``--policy-dir`` |
 | ``package.module:ClassName`` | a :class:`~mapexrl.planners.Planner` subclass of your own |
 
 Predictors (``evaluate --predictor``):
@@ -139,7 +139,7 @@ class TrainedPolicy:
     agent: str
     """Class name in :mod:`mapexrl.rl.agents`."""
     algorithm: str
-    """``"sac"`` or ``"ppo"``."""
+    """``"sac"`` or ``"ppo"`` (SB3), ``"plus"`` (:mod:`mapexrl.rl.plus`)."""
 
 
 #: the trained methods by name (their weights: ``<policy_dir>/<name>/policy.pt``)
@@ -147,6 +147,9 @@ TRAINED: dict[str, TrainedPolicy] = {
     "mapexrl": TrainedPolicy("SACFrontierPlanner", "sac"),
     "no_pred": TrainedPolicy("NoPredPlanner", "sac"),
     "motion_primitive": TrainedPolicy("MotionPrimitivePolicy", "ppo"),
+    # the successors of issue 15 (mapexrl.rl.plus; docs/deviations.md, "MapExRL+")
+    "mapexrl_plus": TrainedPolicy("MapExRLPlusPlanner", "plus"),
+    "no_pred_plus": TrainedPolicy("NoPredPlusPlanner", "plus"),
 }
 #: every method name (besides ``package.module:ClassName``)
 METHODS = (*RULES, *TRAINED)

@@ -17,6 +17,7 @@ from ..motion import apply_move
 from ..observation import motion_observation, policy_observation, slot_frontier
 from ..planners import Planner
 from .checkpoints import load_policy
+from .plus_agents import MapExRLPlusPlanner, NoPredPlusPlanner  # noqa: F401 (registry names)
 
 
 class SACFrontierPlanner(Planner):
