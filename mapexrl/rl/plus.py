@@ -640,6 +640,7 @@ def train_plus(variant: str, out_dir: str | Path | None = None, cfg: PlusConfig 
     out.mkdir(parents=True, exist_ok=True)
     ckpt = out / "checkpoint"
     ckpt.mkdir(exist_ok=True)
+    torch.manual_seed(cfg.seed)  # the initial weights; every later draw has its own generator
     learner = LEARNERS[cfg.algorithm](cfg)
     buffer = ReplayBuffer(cfg.buffer_size, Config().scoring.top_n)
     state = RunState()
