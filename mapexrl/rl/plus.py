@@ -48,6 +48,7 @@ from ..config import Config
 from ..envs.common import StartSampler, resolve_maps
 from ..generator import generate_floor_plan
 from ..maps import Map, map_from_raw, split_ids
+from ..prediction.sets import PREDICTOR_GENERATED_SEEDS
 from ..registry import predictor_factory
 from ..simulator import Simulator
 from ..sources import GENERATED_SEEDS, generated_map
@@ -72,8 +73,9 @@ class PlusConfig:
 
     algorithm: str = "sac"
     """``"sac"`` (MapExRL+) or ``"dqn"`` (masked double DQN on the same slot head: the fallback)."""
-    total_decisions: int = 10_000
-    """Decisions in all (seed phase included)."""
+    total_decisions: int = 8_000
+    """Decisions in all (seed phase included; the paper trains 10 000, which with validation
+    does not fit the 3 h bar on 2 cores)."""
     seed_decisions: int = 1_500
     """Decisions of the epsilon-greedy best-utility rule that seed the replay buffer."""
     seed_epsilon: float = 0.3
@@ -180,7 +182,7 @@ def check_not_test(maps: list[Map]) -> None:
 
 
 assert not (set(TRAIN_GENERATED_SEEDS) | set(VALIDATION_SEEDS) | set(GENERATED_EVAL_SEEDS)) & (
-    set(GENERATED_SEEDS["train"]) | set(GENERATED_SEEDS["test"]))
+    set(GENERATED_SEEDS["train"]) | set(GENERATED_SEEDS["test"]) | set(PREDICTOR_GENERATED_SEEDS))
 assert not set(TRAIN_GENERATED_SEEDS) & (set(VALIDATION_SEEDS) | set(GENERATED_EVAL_SEEDS))
 assert not set(VALIDATION_SEEDS) & set(GENERATED_EVAL_SEEDS)
 
@@ -362,19 +364,22 @@ class SACLearner(Learner):
             q2 = self.target.hard_q(nxt, a2).float().min(-1).values
             y = batch["reward"] + cfg.gamma * (1 - batch["done"]) * (q2 - alpha * logp2.float())
         with self.autocast():
-            q = self.critic.q(obs, batch["action"]).float()
+            values = self.critic(obs).float()
+        q = values.gather(1, batch["action"].view(-1, 1, 1).expand(-1, 1, 2)).squeeze(1)
         critic_loss = F.mse_loss(q, y.unsqueeze(-1).expand_as(q))
         self._step(self.opt_critic, critic_loss)
         with self.autocast():
             a, logp = self.actor.sample(obs, gen)
-            q_pi = self.critic.soft_q(obs, a, cfg.soft_temperature).float().min(-1).values
+        # the actor's gradient flows through the soft-argmax weights only: the per-slot values
+        # (of this step's critic before its update) are constants for it
+        q_pi = self.critic.soft_q(obs, a.float(), cfg.soft_temperature,
+                                  values.detach()).min(-1).values
         logp = logp.float()
         actor_loss = (alpha * logp - q_pi).mean()
         self._step(self.opt_actor, actor_loss)
         n_valid = obs["valid"].sum(-1)
         alpha_loss = -(self.log_alpha * (logp + cfg.target_entropy_per_slot * n_valid).detach()).mean()
         self._step(self.opt_alpha, alpha_loss)
-        self.critic.zero_grad(set_to_none=True)
         self._polyak(self.critic, self.target)
         return {"critic_loss": float(critic_loss.detach()), "actor_loss": float(actor_loss.detach()),
                 "alpha": float(alpha)}
@@ -732,6 +737,9 @@ def train_plus(variant: str, out_dir: str | Path | None = None, cfg: PlusConfig 
             return slot, rule
 
         ep = run_plus_episode(sim_for(m), start, choose, use_prediction, cfg)
+        if not ep["actions"]:  # a start from which the episode ends before its first decision
+            state.episodes += 1
+            continue
         if seeding:
             state.decisions += len(ep["actions"])
             bar.update(len(ep["actions"]))
@@ -774,7 +782,8 @@ def train_plus(variant: str, out_dir: str | Path | None = None, cfg: PlusConfig 
             "validations": state.validations}
     if best_file.exists():
         saved = torch.load(best_file, weights_only=False)
-        saved["info"] = {**saved["info"], **{k: info[k] for k in ("train_time_s", "decisions")}}
+        saved["info"] = {**saved["info"], "run_decisions": info["decisions"],
+                         "train_time_s": info["train_time_s"]}
         _atomic_torch_save(saved, final)
         info["exported"] = f"best by validation (decision {saved['info']['decisions']})"
     else:
