@@ -332,3 +332,14 @@ def test_bad_policy_file_is_a_clear_error(tmp_path):
     bad.write_bytes(b"truncated")
     with pytest.raises(ValueError, match="not a MapExRL\\+ policy"):
         MapExRLPlusPlanner(bad)
+
+
+def test_wall_clock_cap_stops_and_a_larger_cap_goes_on(tmp_path):
+    cfg = tiny_cfg(total_decisions=24, validate_every=1000, max_hours=1e-9)
+    path = plus.train_plus("no_pred_plus", tmp_path, cfg, progress=False)
+    run = json.loads((tmp_path / "run.json").read_text())
+    assert path.exists() and run["capped"] and not run["complete"] and run["decisions"] == 0
+    plus.train_plus("no_pred_plus", tmp_path, replace(cfg, max_hours=None), progress=False)
+    run = json.loads((tmp_path / "run.json").read_text())
+    assert run["complete"] and not run["capped"] and run["decisions"] >= 24
+    assert run["invocations"] == 2

@@ -53,7 +53,8 @@ from ..registry import predictor_factory
 from ..simulator import Simulator
 from ..sources import GENERATED_SEEDS, generated_map
 from ..starts import draw_eval_starts
-from .plus_nets import SlotActor, SlotCritic, SlotQNet, as_batch, chosen_slot, masked
+from .plus_nets import (OBS_KEYS, SlotActor, SlotCritic, SlotQNet, as_batch, as_tensors,
+                        chosen_slot, masked)
 from .slots import SLOT_FEATURES, SLOTS, best_utility_frontier, empty_observation, \
     plus_observation, state_potential
 
@@ -193,7 +194,7 @@ class ReplayBuffer:
     observation after an episode's end). Beyond ``capacity`` transitions the oldest episodes go.
     """
 
-    KEYS = ("map", "slots", "valid", "budget")
+    KEYS = OBS_KEYS
 
     def __init__(self, capacity: int, n_slots: int):
         self.capacity, self.n_slots = capacity, n_slots
@@ -257,7 +258,7 @@ class ReplayBuffer:
 
     def batch(self, idx: np.ndarray) -> dict:
         def obs_at(rows):
-            return as_batch_arrays({k: self.obs[k][rows] for k in self.KEYS})
+            return as_tensors({k: self.obs[k][rows] for k in self.KEYS})
         return {"obs": obs_at(self.obs_idx[idx]), "next_obs": obs_at(self.next_idx[idx]),
                 **{k: torch.as_tensor(getattr(self, k)[idx]) for k in
                    ("action", "rule_slot", "reward", "done", "mc_return", "seeded")}}
@@ -273,12 +274,6 @@ class ReplayBuffer:
             self.obs[k][:self.n_obs] = st["obs"][k]
         for k in self.TRANSITION:
             getattr(self, k)[:self.size] = st[k]
-
-
-def as_batch_arrays(arrays: dict) -> dict[str, torch.Tensor]:
-    out = {k: torch.as_tensor(v) for k, v in arrays.items()}
-    out["map"] = out["map"].float() / 255.0
-    return out
 
 
 # --- learners --------------------------------------------------------------------------------
@@ -701,11 +696,11 @@ def train_plus(variant: str, out_dir: str | Path | None = None, cfg: PlusConfig 
     episodes_now = 0
     capped = False
     while state.decisions < cfg.total_decisions:
-        if cfg.max_hours is not None and state.wall_s + time.perf_counter() - t_wall \
-                > cfg.max_hours * 3600:
+        if cfg.max_hours is not None and wall0 + time.perf_counter() - t_wall > cfg.max_hours * 3600:
             capped = True
             break
         if state.decisions >= cfg.seed_decisions and not state.pretrained:
+            stats = {}
             for _ in tqdm(range(cfg.pretrain_steps), desc="pretrain", disable=not progress,
                           leave=False):
                 stats = learner.pretrain_step(_sample(buffer, cfg, state))
@@ -789,7 +784,8 @@ def train_plus(variant: str, out_dir: str | Path | None = None, cfg: PlusConfig 
     else:
         export_plus_policy(learner, variant, cfg, final, {"decisions": state.decisions})
         info["exported"] = "last (no validation ran)"
-    run_info = {**json.loads(info_path.read_text()), **info, "complete": True}
+    # a capped run is not complete: rerun with a larger max_hours, it goes on
+    run_info = {**json.loads(info_path.read_text()), **info, "complete": not capped}
     info_path.write_text(json.dumps(run_info, indent=1))
     return final
 

@@ -34,13 +34,20 @@ from .slots import SLOT_FEATURES
 LOG_STD_RANGE = (-5.0, 1.0)
 
 
-def as_batch(obs: dict | list[dict]) -> dict[str, torch.Tensor]:
-    """One observation dict or a list of them -> a dict of float tensors with a batch axis
-    (the map image scaled to 0..1)."""
-    obs = [obs] if isinstance(obs, dict) else obs
-    out = {k: torch.as_tensor(np.stack([o[k] for o in obs])) for k in ("map", "slots", "valid", "budget")}
+OBS_KEYS = ("map", "slots", "valid", "budget")
+
+
+def as_tensors(arrays: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+    """Batched observation arrays -> float tensors (the map image scaled to 0..1)."""
+    out = {k: torch.as_tensor(arrays[k]) for k in OBS_KEYS}
     out["map"] = out["map"].float() / 255.0
     return out
+
+
+def as_batch(obs: dict | list[dict]) -> dict[str, torch.Tensor]:
+    """One observation dict or a list of them -> :func:`as_tensors` with a batch axis."""
+    obs = [obs] if isinstance(obs, dict) else obs
+    return as_tensors({k: np.stack([o[k] for o in obs]) for k in OBS_KEYS})
 
 
 def masked(values: torch.Tensor, valid: torch.Tensor, fill: float = -math.inf) -> torch.Tensor:
