@@ -343,3 +343,22 @@ def test_wall_clock_cap_stops_and_a_larger_cap_goes_on(tmp_path):
     run = json.loads((tmp_path / "run.json").read_text())
     assert run["complete"] and not run["capped"] and run["decisions"] >= 24
     assert run["invocations"] == 2
+
+
+def test_finetune_bc_weight_reaches_the_actor_only():
+    """bc_weight_finetune anchors the actor to the rule's slot on seeded transitions; the
+    critic's update is the same with or without it."""
+    buf = plus.ReplayBuffer(64, 10)
+    obs, acts, rules, rew = _fake_episode(10, 32, 1)
+    for o in obs:
+        o["valid"][:6] = 1
+    buf.add_episode(obs, [t % 6 for t in acts], [2] * 32, rew * 0.01, 1.0, True)
+    after = {}
+    for w in (0.0, 1.0):
+        torch.manual_seed(0)
+        learner = plus.SACLearner(tiny_cfg(bc_weight_finetune=w))
+        batch = plus._sample(buf, tiny_cfg(), plus.RunState())
+        learner.update(batch, torch.Generator().manual_seed(0))
+        after[w] = (learner.actor.state_dict(), learner.critic.state_dict())
+    assert all(torch.equal(after[0.0][1][k], after[1.0][1][k]) for k in after[0.0][1])
+    assert not all(torch.equal(after[0.0][0][k], after[1.0][0][k]) for k in after[0.0][0])

@@ -103,6 +103,9 @@ class PlusConfig:
     """Target entropy per valid slot's action dimension (SB3's -dim(A), per valid slot)."""
     bc_std: float = 0.3
     """Action std the behaviour cloning pulls the actor towards (exploration at fine-tuning)."""
+    bc_weight_finetune: float = 0.0
+    """Weight of the behaviour-cloning loss on the seeded transitions while fine-tuning (a
+    TD3+BC-style anchor to the rule; 0: plain SAC)."""
     # --- DQN
     epsilon_start: float = 0.1
     epsilon_end: float = 0.02
@@ -341,8 +344,7 @@ class SACLearner(Learner):
         obs = batch["obs"]
         with self.autocast():
             mean, log_std = self.actor(obs)
-            logits = masked(mean / self.cfg.soft_temperature, obs["valid"])
-            bc = F.cross_entropy(logits.float(), batch["rule_slot"])
+            bc = self._bc(mean.float(), batch)
             std_loss = ((log_std.float() - math.log(self.cfg.bc_std)) ** 2 * obs["valid"]).mean()
             q = self.critic.q(obs, batch["action"]).float()
         critic_loss = F.mse_loss(q, batch["mc_return"].unsqueeze(-1).expand_as(q))
@@ -350,6 +352,14 @@ class SACLearner(Learner):
         self._step(self.opt_critic, critic_loss)
         self.target.load_state_dict(self.critic.state_dict())
         return {"bc_loss": float(bc.detach()), "critic_loss": float(critic_loss.detach())}
+
+    def _bc(self, mean: torch.Tensor, batch: dict) -> torch.Tensor:
+        """Cross-entropy of the rule's slot under softmax(mean / T) over the valid slots, on the
+        seeded transitions of the batch."""
+        logits = masked(mean / self.cfg.soft_temperature, batch["obs"]["valid"])
+        ce = F.cross_entropy(logits, batch["rule_slot"].clamp(min=0), reduction="none")
+        w = batch["seeded"].float()
+        return (ce * w).sum() / w.sum().clamp(min=1.0)
 
     def update(self, batch: dict, gen: torch.Generator) -> dict:
         cfg, obs, nxt = self.cfg, batch["obs"], batch["next_obs"]
@@ -364,13 +374,16 @@ class SACLearner(Learner):
         critic_loss = F.mse_loss(q, y.unsqueeze(-1).expand_as(q))
         self._step(self.opt_critic, critic_loss)
         with self.autocast():
-            a, logp = self.actor.sample(obs, gen)
+            mean, log_std = self.actor(obs)
+            a, logp = self.actor.sample_from(mean, log_std, obs["valid"], gen)
         # the actor's gradient flows through the soft-argmax weights only: the per-slot values
         # (of this step's critic before its update) are constants for it
         q_pi = self.critic.soft_q(obs, a.float(), cfg.soft_temperature,
                                   values.detach()).min(-1).values
         logp = logp.float()
         actor_loss = (alpha * logp - q_pi).mean()
+        if cfg.bc_weight_finetune > 0:
+            actor_loss = actor_loss + cfg.bc_weight_finetune * self._bc(mean.float(), batch)
         self._step(self.opt_actor, actor_loss)
         n_valid = obs["valid"].sum(-1)
         alpha_loss = -(self.log_alpha * (logp + cfg.target_entropy_per_slot * n_valid).detach()).mean()
@@ -819,12 +832,15 @@ def main(argv=None) -> int:
     p.add_argument("--decisions", type=int, help="total decisions")
     p.add_argument("--threads", type=int)
     p.add_argument("--bf16", action="store_true", help="bf16 autocast in the gradient steps")
+    p.add_argument("--bc-weight", type=float, dest="bc_weight_finetune",
+                   help="SAC: behaviour-cloning weight on the seeded transitions while fine-tuning")
     p.add_argument("--predictor")
     p.add_argument("--data", help="folder of KTH maps")
     args = p.parse_args(argv)
     cfg = PROFILES[args.profile]
     over = {"algorithm": args.algorithm, "max_hours": args.hours, "total_decisions": args.decisions,
-            "threads": args.threads, "predictor": args.predictor, "bf16": args.bf16 or None}
+            "threads": args.threads, "predictor": args.predictor, "bf16": args.bf16 or None,
+            "bc_weight_finetune": args.bc_weight_finetune}
     cfg = replace(cfg, **{k: v for k, v in over.items() if v is not None})
     try:
         path = train_plus(args.variant, args.out, cfg, data_dir=args.data)

@@ -135,13 +135,18 @@ class SlotActor(SlotNet):
                ) -> tuple[torch.Tensor, torch.Tensor]:
         """A reparameterised action in [-1, 1]^N and its log probability summed over the valid
         slots (the padded dimensions change nothing, so they carry no entropy)."""
-        mean, log_std = self(obs)
+        return self.sample_from(*self(obs), obs["valid"], generator)
+
+    @staticmethod
+    def sample_from(mean: torch.Tensor, log_std: torch.Tensor, valid: torch.Tensor,
+                    generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`sample` from the actor's outputs (mean, log std) of a batch."""
         noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype)
         u = mean + log_std.exp() * noise
         a = torch.tanh(u)
         logp = (-0.5 * noise ** 2 - log_std - 0.5 * math.log(2 * math.pi)
                 - 2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u)))
-        return a, (logp * (obs["valid"] > 0.5)).sum(-1)
+        return a, (logp * (valid > 0.5)).sum(-1)
 
 
 class SlotCritic(SlotNet):
