@@ -275,6 +275,8 @@ def test_interrupted_run_resumes_to_the_same_result(tmp_path, algorithm):
         assert key in v
     assert v["q_sensitivity_hard"] == 0.0
     log = [json.loads(x) for x in (tmp_path / "a" / "train_log.jsonl").read_text().splitlines()]
+    # the resumed run's log is the uninterrupted one's, row for row (nothing lost or doubled)
+    assert (b_dir / "train_log.jsonl").read_text() == (tmp_path / "a" / "train_log.jsonl").read_text()
     assert {r["phase"] for r in log if r["event"] == "episode"} == {"seed", "finetune"}
     assert any(r["event"] == "pretrained" for r in log)
 
@@ -299,6 +301,7 @@ def test_resume_after_kill_9_matches_an_uninterrupted_run(tmp_path):
     assert not (out / "policy.pt").exists()
     subprocess.run([sys.executable, str(script), str(out)], cwd=REPO, check=True)
     wa, wb = _weights(ref / "policy.pt"), _weights(out / "policy.pt")
+    assert (out / "train_log.jsonl").read_text() == (ref / "train_log.jsonl").read_text()
     assert all(torch.equal(wa["actor"][k], wb["actor"][k]) for k in wa["actor"])
     assert json.loads((out / "run.json").read_text())["invocations"] >= 2
 

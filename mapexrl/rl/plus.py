@@ -688,6 +688,7 @@ def train_plus(variant: str, out_dir: str | Path | None = None, cfg: PlusConfig 
         run_info = {**json.loads(info_path.read_text()), "code_version_resumed": code_version()}
     info_path.write_text(json.dumps(run_info, indent=1))
     log_path = out / "train_log.jsonl"
+    _keep_log_until(log_path, state.episodes)
     predictor = predictor_factory(cfg.predictor)
     maps = training_maps(cfg, data_dir)
     val_maps, val_starts = validation_maps(cfg)
@@ -719,7 +720,8 @@ def train_plus(variant: str, out_dir: str | Path | None = None, cfg: PlusConfig 
                 stats = learner.pretrain_step(_sample(buffer, cfg, state))
                 state.grad_steps += 1
             state.pretrained = True
-            _log(log_path, {"event": "pretrained", "decisions": state.decisions, **stats})
+            _log(log_path, {"event": "pretrained", "decisions": state.decisions, **stats},
+                 state.episodes + 1)
         seeding = not state.pretrained
         rng = np.random.default_rng([cfg.seed, state.episodes])
         gen = _generator(cfg.seed, 1, state.episodes)
@@ -761,14 +763,14 @@ def train_plus(variant: str, out_dir: str | Path | None = None, cfg: PlusConfig 
                "phase": "seed" if seeding else "finetune"}
         if losses:
             row.update({k: float(np.mean([x[k] for x in losses])) for k in losses[0]})
-        _log(log_path, row)
+        _log(log_path, row, state.episodes)
         validated = False
         if state.pretrained and state.decisions // cfg.validate_every > len(state.validations):
             v = validate(learner, val_sims, val_starts, use_prediction, cfg)
             v["decisions"] = state.decisions
             v["minus_rule"] = v["mean_reward"] - state.rule_validation["mean_reward"]
             state.validations.append({k: x for k, x in v.items() if k != "episodes"})
-            _log(log_path, {"event": "validation", **v})
+            _log(log_path, {"event": "validation", **v}, state.episodes)
             best = v["mean_reward"] > state.best_reward
             if best:
                 state.best_reward = v["mean_reward"]
@@ -816,9 +818,23 @@ def _sample(buffer: ReplayBuffer, cfg: PlusConfig, state: RunState) -> dict:
     return buffer.batch(rng.integers(0, buffer.size, size=min(cfg.batch_size, buffer.size)))
 
 
-def _log(path: Path, row: dict) -> None:
+def _log(path: Path, row: dict, at_episode: int) -> None:
+    """Append a row to the run's log; ``at_episode``: the episodes a checkpoint must hold for
+    the row to stand (rows past the last checkpoint of a killed invocation are redone)."""
     with open(path, "a") as f:
-        f.write(json.dumps(row) + "\n")
+        f.write(json.dumps({**row, "at_episode": at_episode}) + "\n")
+
+
+def _keep_log_until(path: Path, episodes: int) -> None:
+    """Drop the log rows a resumed run will write again (those past its checkpoint)."""
+    if not path.exists():
+        return
+    rows = [x for x in path.read_text().splitlines() if x.strip()]
+    kept = [x for x in rows if json.loads(x).get("at_episode", 0) <= episodes]
+    if len(kept) < len(rows):
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text("".join(x + "\n" for x in kept))
+        os.replace(tmp, path)
 
 
 # --- command line ----------------------------------------------------------------------------
