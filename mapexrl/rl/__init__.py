@@ -9,6 +9,7 @@
 | :mod:`.agents` | trained policies behind the :class:`~mapexrl.planners.Planner` interface |
 | :mod:`.slots` | MapExRL+: union slots, the slot observation, the potential of the dense reward (no torch) |
 | :mod:`.plus_nets` | MapExRL+: slot-structured actor, critic and Q-network |
+| :mod:`.replay`, :mod:`.plus_learners` | MapExRL+: the replay buffer; SAC and masked double DQN on the slot networks |
 | :mod:`.plus` | MapExRL+ / No-Pred+ training (SAC or masked double DQN), validation, ``python -m mapexrl.rl.plus`` |
 | :mod:`.plus_agents` | MapExRL+ / No-Pred+ behind the Planner interface |
 
