@@ -78,6 +78,11 @@ class MapExPlanner(Planner):
         return int(np.argmax(decision.mapex_score))
 
 
+def best_utility_frontier(decision: Decision) -> int:
+    """Index of the candidate frontier with the highest utility score (the first among ties)."""
+    return int(np.argmax(np.where(decision.candidate, decision.utility, -np.inf)))
+
+
 class UtilityGreedy(Planner):
     """The candidate with the highest utility score (unknown cells seen on the observed map per
     metre of A* path): slot 0 of No-Pred's slot set, without learning."""
@@ -85,7 +90,7 @@ class UtilityGreedy(Planner):
     name = "utility_greedy"
 
     def choose(self, decision: Decision) -> int:
-        return int(np.argmax(np.where(decision.candidate, decision.utility, -np.inf)))
+        return best_utility_frontier(decision)
 
 
 class PredictionGreedy(Planner):

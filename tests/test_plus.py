@@ -18,7 +18,8 @@ from mapexrl.predictors import fixed_test_double
 from mapexrl.registry import make_planner
 from mapexrl.rl import plus
 from mapexrl.rl.plus_nets import SlotActor, SlotCritic, SlotQNet, as_batch, chosen_slot
-from mapexrl.rl.slots import (DISTANCE_CLIP, SLOT_FEATURES, SLOTS, best_utility_frontier, plus_observation,
+from mapexrl.planners import best_utility_frontier
+from mapexrl.rl.slots import (DISTANCE_CLIP, SLOT_FEATURES, SLOTS, plus_observation,
                               potential, union_slots)
 from mapexrl.simulator import Simulator
 from mapexrl.sources import GENERATED_SEEDS

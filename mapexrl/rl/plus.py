@@ -55,7 +55,8 @@ from ..starts import draw_eval_starts
 from .plus_learners import LEARNERS, DQNLearner, SACLearner, net_kwargs  # noqa: F401 (re-exported)
 from .plus_nets import as_batch
 from .replay import ReplayBuffer
-from .slots import SLOT_FEATURES, SLOTS, best_utility_frontier, empty_observation, \
+from ..planners import best_utility_frontier
+from .slots import SLOT_FEATURES, SLOTS, empty_observation, \
     plus_observation, state_potential  # noqa: F401 (empty_observation re-exported)
 
 VARIANTS = ("mapexrl_plus", "no_pred_plus")

@@ -33,6 +33,7 @@ import numpy as np
 
 from ..config import Config
 from ..observation import IMAGE_SIZE, robot_image
+from ..planners import best_utility_frontier
 from ..scoring import TopN, select_top_n
 
 #: per-slot features of the ``slots`` array, in order
@@ -57,12 +58,6 @@ class SlotConfig:
 
 #: the slot sets of the two methods
 SLOTS = {"mapexrl_plus": SlotConfig(5, 5), "no_pred_plus": SlotConfig(0, 10)}
-
-
-def best_utility_frontier(decision) -> int:
-    """The candidate frontier with the highest utility score (the ``utility_greedy`` rule of
-    :class:`mapexrl.planners.UtilityGreedy`: the first index among ties)."""
-    return int(np.argmax(np.where(decision.candidate, decision.utility, -np.inf)))
 
 
 @dataclass(frozen=True)
