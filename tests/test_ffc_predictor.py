@@ -81,6 +81,8 @@ def test_pretraining_resumes_to_the_same_weights(tmp_path):
     assert pretrain_trunk(tmp_path / "split", cfg, small, progress=False,
                           stop_after_steps=2) is None
     assert (tmp_path / "split" / "checkpoint.pt").exists()
+    with open(tmp_path / "split" / "train_log.csv", "a") as f:   # a step logged, then killed
+        f.write("3,0.5,0.001,1.0,0.1,5\n")
     split = pretrain_trunk(tmp_path / "split", cfg, small, progress=False)
     a = torch.load(whole, weights_only=True)
     b = torch.load(split, weights_only=True)

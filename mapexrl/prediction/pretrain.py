@@ -258,6 +258,10 @@ def train_resumable(out_dir: str | Path, make_model, cfg, make_source, desc: str
         torch.set_rng_state(state["torch_rng"])
         rng.bit_generator.state = state["np_rng"]
         step, elapsed_before, source_state = state["step"], state["elapsed_s"], state["crops"]
+        if log_path.exists():   # rows logged after the checkpoint are done again: drop them
+            rows = log_path.read_text().splitlines(keepends=True)
+            log_path.write_text("".join(rows[:1] + [r for r in rows[1:]
+                                                    if int(r.split(",", 1)[0]) <= step]))
     elif log_path.exists():
         log_path.unlink()
     source = make_source(rng, source_state)
