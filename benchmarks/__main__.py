@@ -17,10 +17,12 @@ from pathlib import Path
 
 from mapexrl.config import REPO_ROOT
 
-from . import core, evaluation, planning_value, policies, predictor, recorded, simulator
+from . import (core, evaluation, planning_value, policies, predictor, predictor_ffc, recorded,
+               simulator)
 
 SUITES = {"core": core.run, "simulator": simulator.run, "evaluation": evaluation.run,
           "predictor": predictor.run, "predictor_held_out": predictor.run_held_out,
+          "predictor_ffc": predictor_ffc.run,
           "policies": policies.run, "recorded": recorded.run,
           "planning_value": planning_value.run, "planning_value_held_out": planning_value.run_held_out}
 

@@ -120,7 +120,7 @@ def _cmd_train(args) -> int:
     if not args.out and env_cfg != configure(data=args.data):
         raise ValueError("--budget / --top-n other than the paper's need --out: the default "
                          "folder holds the paper-profile policy")
-    cfg = replace(training.PROFILES[algo][args.profile], seed=args.seed, **extra)
+    cfg = replace(training.PROFILES[algo][args.profile], seed=args.train_seed, **extra)
     out = Path(args.out) if args.out else None
     t = time.perf_counter()
     if algo == "sac":
@@ -174,7 +174,8 @@ def main(argv=None) -> int:
     p = sub.add_parser("train", help="train a policy (resumes from its last checkpoint)")
     p.add_argument("variant", choices=("mapexrl", "no_pred", "motion_primitive"))
     p.add_argument("--profile", choices=("quick", "paper"), default="paper")
-    p.add_argument("--seed", type=int, default=0, help="seed of SAC / PPO and of the environment")
+    p.add_argument("--seed", dest="train_seed", type=int, default=0,
+                   help="seed of SAC / PPO and of the environment (not an evaluation option)")
     _add_options(p, ("budget", "top_n"))
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: the profile's)")
     p.add_argument("--out", help="run folder (default weights/policies/<variant>)")

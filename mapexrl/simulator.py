@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .config import Config
+from .config import Config, EpisodeConfig
 from .frontiers import Frontiers, find_frontiers
 from .grid import new_observed_map
 from .lidar import Lidar
@@ -169,6 +169,18 @@ class EpisodeLog:
     goals: list = field(default_factory=list)
     """(step, frontier centre row, col) at every decision."""
 
+
+
+def paper_reward(iou: float, remaining_budget: float, episode: EpisodeConfig) -> float:
+    """The paper's reward of a state: max(0, IoU - 0.4) x 1000 + B_r (offset and weight from
+    ``episode``)."""
+    return (max(0.0, float(iou) - episode.reward_iou_offset) * episode.reward_iou_scale
+            + float(remaining_budget))
+
+
+def study_reward(iou: float, remaining_budget: float, episode: EpisodeConfig) -> float:
+    """The user study's reward of a state: IoU x 1000 + B_r (no offset, no clipping)."""
+    return float(iou) * episode.reward_iou_scale + float(remaining_budget)
 
 class Simulator:
     """Exploration of one map by one robot.
@@ -375,13 +387,13 @@ class Simulator:
         """The paper's reward: max(0, IoU - 0.4) * 1000 + B_r at the end, else 0."""
         if not self.done:
             return 0.0
-        return (max(0.0, self.final_iou - self.cfg.episode.reward_iou_offset) * 1000.0
-                + self.remaining_budget)
+        return paper_reward(self.final_iou, self.remaining_budget, self.cfg.episode)
 
     @property
     def reward_user_study(self) -> float:
         """The user-study reward: IoU * 1000 + B_r (no clipping)."""
-        return self.final_iou * 1000.0 + self.remaining_budget if self.done else 0.0
+        return study_reward(self.final_iou, self.remaining_budget, self.cfg.episode) \
+            if self.done else 0.0
 
     def summary(self) -> dict:
         return {

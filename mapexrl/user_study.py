@@ -37,7 +37,7 @@ import numpy as np
 
 from .config import REPO_ROOT, Config
 from .maps import Map, sample_starts
-from .simulator import Simulator
+from .simulator import Simulator, study_reward
 
 #: the study maps as (index in the test split, label): the paper's Map 1, Map 2 and Map 4
 STUDY_MAPS = ((0, "Map 1"), (1, "Map 2"), (3, "Map 4"))
@@ -177,7 +177,7 @@ class StudySession:
     @property
     def reward(self) -> float:
         """The study reward IoU x 1000 + B_r, of the current state (final once done)."""
-        return self.iou * 1000.0 + self.remaining_budget
+        return study_reward(self.iou, self.remaining_budget, self.sim.cfg.episode)
 
     # --- what the person does -------------------------------------------------------------
     def choose(self, i: int, on_drive=None) -> str:

@@ -24,7 +24,8 @@ def test_quick_pipeline_from_scratch_then_skips():
         assert f"[{stage.name}] done in" in res.stdout
     t2 = pd.read_csv(REPO_ROOT / "results" / "table2_quick" / "table2.csv")
     assert set(t2["method"]) == {"mapexrl", "mapex", "no_pred", "random", "nearest",
-                                 "motion_primitive"}
+                                 "motion_primitive", "utility_greedy", "prediction_greedy",
+                                 "random_utility_top_n"}
     t1 = (REPO_ROOT / "results" / "user_study_quick" / "table1.md").read_text()
     assert "Human R1 *(quoted)*" in t1 and "MapExRL R3 |" in t1
     again = subprocess.run(cmd, cwd=REPO_ROOT, capture_output=True, text=True)

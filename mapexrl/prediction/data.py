@@ -24,7 +24,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ..config import REPO_ROOT, Config, EpisodeConfig
+from ..config import NEVER, REPO_ROOT, Config, EpisodeConfig
 from ..grid import OCCUPIED, UNKNOWN
 from ..maps import Map, sample_starts, split_ids
 from ..metrics import coverage
@@ -102,7 +102,7 @@ class MapSnapshots:
 
 
 def _snapshot_episode(m: Map, planner: str, start, seed: int, cfg: DataConfig) -> list:
-    sim_cfg = Config(episode=EpisodeConfig(budget_steps=cfg.budget_steps, iou_stop=1.01))
+    sim_cfg = Config(episode=EpisodeConfig(budget_steps=cfg.budget_steps, iou_stop=NEVER))
     predictor = fixed_test_double(m, seed) if planner == "mapex" else ObservedOnlyPredictor()
     sim = Simulator(m, predictor, sim_cfg)
     levels = list(cfg.coverages)

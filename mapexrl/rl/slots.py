@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import Config
+from ..simulator import paper_reward
 from ..observation import IMAGE_SIZE, robot_image
 from ..planners import best_utility_frontier
 from ..scoring import TopN, select_top_n
@@ -140,8 +141,7 @@ def empty_observation(n: int) -> dict:
 
 def potential(iou: float, remaining_budget: float, cfg: Config = Config()) -> float:
     """Phi = 1000 max(0, IoU - 0.4) + B_r: the paper's reward read at any state."""
-    return (max(0.0, float(iou) - cfg.episode.reward_iou_offset) * 1000.0
-            + float(remaining_budget))
+    return paper_reward(iou, remaining_budget, cfg.episode)
 
 
 def state_potential(sim, decision=None) -> float:
