@@ -27,32 +27,22 @@ from ..config import REPO_ROOT
 from ..maps import Map, split_ids
 from ..sources import maps_for
 from .ffc import FFCConfig, FFCUNet
-from .pretrain import (DEFAULT_TRUNK, GeneratedCrops, PlanEntry, explore_snapshots, put_crop,
-                       train_resumable)
+from .pretrain import (DEFAULT_TRUNK, GeneratedCrops, PlanEntry, PretrainConfig,
+                       explore_snapshots, put_crop, train_resumable)
 from .sets import ensemble_sets
 
 DEFAULT_FFC_WEIGHTS = DEFAULT_TRUNK.parent
 
 
 @dataclass(frozen=True)
-class FinetuneConfig:
+class FinetuneConfig(PretrainConfig):
+    """:class:`~.pretrain.PretrainConfig` with the fine-tuning's defaults and the KTH share."""
+
     steps: int = 500
-    batch_size: int = 16
-    crop: int = 256
     lr: float = 5e-4
-    weight_decay: float = 1e-4
-    pos_weight: float = 1.0
-    sharpen: float = 0.05
+    pool_size: int = 16
     kth_fraction: float = 0.7
     """Share of the crops taken from the member's KTH training maps."""
-    pool_size: int = 16
-    replace_per_step: int = 1
-    snapshots_per_trajectory: int = 3
-    seed: int = 0
-    threads: int = 2
-    log_every: int = 10
-    checkpoint_every: int = 50
-    checkpoint_minutes: float = 5.0
 
 
 #: the members, each a change of the fine-tuning config (loss weighting, sharpening, context, seed)
