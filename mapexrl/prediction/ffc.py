@@ -22,6 +22,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from .layers import conv_block, pad_unknown
+
 #: total down-sampling of the encoder (four 2x poolings)
 STRIDE = 16
 
@@ -37,12 +39,6 @@ class FFCConfig:
 
     def to_dict(self) -> dict:
         return {"arch": "ffc_unet", **asdict(self)}
-
-
-def _block(cin: int, cout: int) -> nn.Sequential:
-    return nn.Sequential(
-        nn.Conv2d(cin, cout, 3, padding=1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True),
-        nn.Conv2d(cout, cout, 3, padding=1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True))
 
 
 class FourierUnit(nn.Module):
@@ -89,26 +85,18 @@ class FFCUNet(nn.Module):
             raise ValueError(f"FFCConfig.widths needs 5 entries (1/1 .. 1/16), got {cfg.widths}")
         self.cfg = cfg
         w0, w1, w2, w3, w4 = cfg.widths
-        self.enc = nn.ModuleList([_block(2, w0), _block(w0, w1), _block(w1, w2), _block(w2, w3)])
+        self.enc = nn.ModuleList([conv_block(2, w0), conv_block(w0, w1), conv_block(w1, w2), conv_block(w2, w3)])
         self.down = nn.Sequential(nn.Conv2d(w3, w4, 1, bias=False), nn.BatchNorm2d(w4),
                                   nn.ReLU(inplace=True))
         self.mid = nn.Sequential(*[FFCResBlock(w4, cfg.fourier_fraction)
                                    for _ in range(cfg.n_ffc_blocks)])
-        self.dec = nn.ModuleList([_block(w4 + w3, w3), _block(w3 + w2, w2), _block(w2 + w1, w1),
-                                  _block(w1 + w0, w0)])
+        self.dec = nn.ModuleList([conv_block(w4 + w3, w3), conv_block(w3 + w2, w2), conv_block(w2 + w1, w1),
+                                  conv_block(w1 + w0, w0)])
         self.head = nn.Conv2d(w0, 1, 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         h, w = x.shape[-2:]
-        ph, pw = (-h) % STRIDE, (-w) % STRIDE
-        if ph or pw:
-            # pad as unknown: occupied fraction 0, unknown fraction 1
-            pad = torch.zeros(x.shape[0], 2, h + ph, w + pw, dtype=x.dtype, device=x.device)
-            pad[:, 1] = 1.0
-            pad[:, :, :h, :w] = x
-            if x.is_contiguous(memory_format=torch.channels_last):
-                pad = pad.contiguous(memory_format=torch.channels_last)
-            x = pad
+        x = pad_unknown(x, STRIDE)
         skips = []
         for i, enc in enumerate(self.enc):
             x = enc(x if i == 0 else F.max_pool2d(x, 2))

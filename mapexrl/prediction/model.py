@@ -15,6 +15,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from .ffc import FFCConfig, FFCUNet
+from .layers import conv_block, pad_unknown
 
 
 @dataclass(frozen=True)
@@ -26,12 +27,6 @@ class ModelConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
-
-
-def _block(cin: int, cout: int) -> nn.Sequential:
-    return nn.Sequential(
-        nn.Conv2d(cin, cout, 3, padding=1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True),
-        nn.Conv2d(cout, cout, 3, padding=1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True))
 
 
 class _Dilated(nn.Module):
@@ -51,28 +46,20 @@ class MapUNet(nn.Module):
         super().__init__()
         c = cfg.base_channels
         self.cfg = cfg
-        self.enc0 = _block(2, c)
-        self.enc1 = _block(c, 2 * c)
-        self.enc2 = _block(2 * c, 4 * c)
+        self.enc0 = conv_block(2, c)
+        self.enc1 = conv_block(c, 2 * c)
+        self.enc2 = conv_block(2 * c, 4 * c)
         self.down3 = nn.Sequential(nn.Conv2d(4 * c, 8 * c, 1, bias=False), nn.BatchNorm2d(8 * c),
                                    nn.ReLU(inplace=True))
         self.mid = nn.Sequential(*[_Dilated(8 * c, d) for d in cfg.dilations])
-        self.dec2 = _block(8 * c + 4 * c, 4 * c)
-        self.dec1 = _block(4 * c + 2 * c, 2 * c)
-        self.dec0 = _block(2 * c + c, c)
+        self.dec2 = conv_block(8 * c + 4 * c, 4 * c)
+        self.dec1 = conv_block(4 * c + 2 * c, 2 * c)
+        self.dec0 = conv_block(2 * c + c, c)
         self.head = nn.Conv2d(c, 1, 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         h, w = x.shape[-2:]
-        ph, pw = (-h) % 8, (-w) % 8
-        if ph or pw:
-            # pad as unknown: occupied fraction 0, unknown fraction 1
-            pad = torch.zeros(x.shape[0], 2, h + ph, w + pw, dtype=x.dtype, device=x.device)
-            pad[:, 1] = 1.0
-            pad[:, :, :h, :w] = x
-            if x.is_contiguous(memory_format=torch.channels_last):
-                pad = pad.contiguous(memory_format=torch.channels_last)
-            x = pad
+        x = pad_unknown(x, 8)
         e0 = self.enc0(x)
         e1 = self.enc1(F.max_pool2d(e0, 2))
         e2 = self.enc2(F.max_pool2d(e1, 2))
