@@ -11,9 +11,9 @@ from mapexrl.generator import generate_floor_plan, write_mapex
 
 
 def test_configure_sets_the_named_fields():
-    cfg = configure(budget=60, top_n=4, starts=2, seed=9, data="/tmp/maps")
+    cfg = configure(budget=60, top_n=4, starts=2, seed=9, data="my/maps")
     assert cfg.episode.budget_steps == 60 and cfg.scoring.top_n == 4
-    assert cfg.evaluation.starts == 2 and cfg.evaluation.seed == 9 and cfg.data_dir == "/tmp/maps"
+    assert cfg.evaluation.starts == 2 and cfg.evaluation.seed == 9 and cfg.data_dir == "my/maps"
     assert configure(budget=None) == Config()
     assert option_default("budget") == 500 and option_default("top_n") == 10
     with pytest.raises(ValueError, match="unknown option"):

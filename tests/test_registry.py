@@ -9,8 +9,8 @@ from mapexrl.planners import RULES, NearestFrontier
 
 def test_predictor_names():
     assert registry.parse_predictor("ensemble").weights_dir == artifacts.PREDICTOR_WEIGHTS
-    p = registry.parse_predictor("ensemble:/tmp/w")
-    assert p.kind == "ensemble" and p.weights_dir == Path("/tmp/w") and p.learned
+    p = registry.parse_predictor("ensemble:weights/other")
+    assert p.kind == "ensemble" and p.weights_dir == Path("weights/other") and p.learned
     held = registry.parse_predictor("ensemble_held_out")
     assert held.weights_dir_for("50052750") == artifacts.HELD_OUT_ROOT / "50052748"
     assert not registry.parse_predictor("observed").learned
