@@ -30,8 +30,11 @@ STRIDE = 16
 
 @dataclass(frozen=True)
 class FFCConfig:
-    widths: tuple[int, ...] = (16, 32, 64, 128, 192)
-    """Channels at 1/1, 1/2, 1/4, 1/8 and 1/16 resolution."""
+    widths: tuple[int, ...] = (8, 16, 32, 96, 192)
+    """Channels at 1/1, 1/2, 1/4, 1/8 and 1/16 resolution. Narrow at full resolution, where a
+    convolution costs most (measured on 2 idle cores, one member on the largest test map, bf16,
+    channels-last: 16-32-64-128-192 takes 67 ms, 12-24-48-96-192 62 ms because oneDNN pads to
+    16 channels, 8-16-32-96-192 37 ms; three members must fit in 150 ms)."""
     n_ffc_blocks: int = 4
     """Residual Fourier blocks at the coarsest resolution."""
     fourier_fraction: float = 0.5

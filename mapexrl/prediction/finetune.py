@@ -38,7 +38,7 @@ DEFAULT_FFC_WEIGHTS = DEFAULT_TRUNK.parent
 class FinetuneConfig(PretrainConfig):
     """:class:`~.pretrain.PretrainConfig` with the fine-tuning's defaults and the KTH share."""
 
-    steps: int = 500
+    steps: int = 300
     lr: float = 5e-4
     pool_size: int = 16
     kth_fraction: float = 0.7

@@ -54,7 +54,7 @@ DEFAULT_TRUNK = REPO_ROOT / "weights" / "predictor_ffc" / "trunk"
 
 @dataclass(frozen=True)
 class PretrainConfig:
-    steps: int = 1800
+    steps: int = 1200
     batch_size: int = 16
     crop: int = 256
     """Crop side in predictor cells (0.2 m): 51.2 m."""
