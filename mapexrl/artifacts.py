@@ -64,6 +64,20 @@ def content_sha(paths: Sequence[Path]) -> str:
     return hashlib.sha256("".join(parts).encode()).hexdigest()[:12]
 
 
+def library_sha() -> str:
+    """Short content hash of the library's sources and data (``mapexrl/**/*.py`` and
+    ``mapexrl/data``): what an episode's result depends on besides its config and weights.
+    Unlike :func:`code_version` it does not change with a commit that leaves the library alone."""
+    root = REPO_ROOT / "mapexrl"
+    files = sorted(p for p in root.rglob("*") if p.is_file() and "__pycache__" not in p.parts
+                   and (p.suffix == ".py" or "data" in p.relative_to(root).parts[:1]))
+    h = hashlib.sha256()
+    for f in files:
+        h.update(str(f.relative_to(root)).encode())
+        h.update(_file_sha(str(f), f.stat().st_mtime_ns, f.stat().st_size).encode())
+    return h.hexdigest()[:12]
+
+
 def code_version() -> str:
     """``git describe`` of the repository (with ``-dirty``), or the package version."""
     try:
@@ -85,6 +99,7 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], object]) -> Non
     os.close(fd)
     try:
         write(tmp)
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600; results are shared files
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

@@ -11,6 +11,7 @@ Commands:
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import time
 from dataclasses import replace
@@ -52,44 +53,87 @@ def _cmd_generate(args) -> int:
 
 
 def _select_maps(spec: str, data_dir):
-    """Split names ("train", "test", "all"), "*" (every map in the folder), or comma-separated ids."""
+    """Split names ("train", "test", "all"), "*" (every map in the folder), or comma-separated
+    ids. Returns the maps and whether they are the KTH test maps (the only maps the paper's
+    numbers may stand beside)."""
     if spec in ("train", "test", "all"):
         ms = maps_for(spec, data_dir)
-        return ms.maps, ms.kth
+        return ms.maps, ms.kth and spec == "test"
     if spec == "*":
-        return maps.load_maps("*", data_dir), True
-    return maps.load_maps([s.strip() for s in spec.split(",") if s.strip()], data_dir), True
+        ms = maps.load_maps("*", data_dir)
+    else:
+        ids = [s.strip() for s in spec.split(",") if s.strip()]
+        if not ids:
+            raise ValueError("--maps is empty: give train, test, all, * or comma-separated ids")
+        ms = maps.load_maps(ids, data_dir)
+    return ms, sorted(m.map_id for m in ms) == sorted(maps.split_ids("test"))
 
 
-def _cmd_evaluate(args) -> int:
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+def default_out(predictor: str) -> Path:
+    """Where ``evaluate`` writes without ``--out``: under ``work/`` (git-ignored), never over the
+    committed ``results/``."""
+    return REPO_ROOT / "work" / "evaluation" / re.sub(r"[^A-Za-z0-9_.-]+", "-", predictor)
+
+
+def _check_evaluate_args(args, methods) -> None:
+    """Every input error of ``evaluate`` as one ValueError line, before any episode runs."""
+    if not methods:
+        raise ValueError("--methods is empty; known: " + ", ".join(registry.METHODS))
+    if args.jobs == 0 or args.jobs < -1:
+        raise ValueError(f"--jobs must be a positive number of worker processes, or -1 for all "
+                         f"cores; got {args.jobs}")
     for m in methods:
         registry.check_method(m)
     registry.parse_predictor(args.predictor)
     if args.policy_dir and not args.out:
         # episode files are keyed by method, map and start: other policies in the default folder
-        # would replace the committed episodes of the same methods
+        # would be refused as another run
         raise ValueError("--policy-dir needs --out (a folder of its own for these episodes)")
     absent = {m: registry.missing_policy(m, args.policy_dir) for m in methods}
     absent = {m: p for m, p in absent.items() if p}
     if absent:
         raise ValueError("no trained policy: " + "; ".join(
             f"{p} (python -m mapexrl train {m})" for m, p in absent.items()))
+    for m in methods:   # a rule or a user's planner that cannot be built fails here, not in a worker
+        if m not in registry.TRAINED:
+            registry.make_planner(m)
+
+
+def _check_predictor(name: str, ms) -> None:
+    """Load a learned predictor once for each map's weights, so that missing or broken weights
+    are one line naming the file before the workers start."""
+    if not registry.parse_predictor(name).learned:
+        return
+    seen = set()
+    for m in ms:
+        folder = registry.parse_predictor(name).weights_dir_for(m.map_id)
+        if folder not in seen:
+            seen.add(folder)
+            registry.make_predictor(name, m)
+
+
+def _cmd_evaluate(args) -> int:
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    _check_evaluate_args(args, methods)
     cfg = _config(args)
     ms, kth = _select_maps(args.maps, cfg.data_dir)
-    out = Path(args.out or REPO_ROOT / "results" / "evaluation" / args.predictor)
+    _check_predictor(args.predictor, ms)
+    out = Path(args.out) if args.out else default_out(args.predictor)
     df, wall = evaluation.run_protocol(methods, ms, out, args.predictor, cfg, kth=kth,
                                        policy_dir=args.policy_dir, n_jobs=args.jobs,
-                                       backend=args.backend)
-    title = (f"{len(df)} episodes, predictor '{args.predictor}', "
-             f"{'KTH maps' if kth else 'GENERATED maps (no KTH data)'}")
-    paths = tables.build_table2(df, out, title)
-    (out / "command.txt").write_text(
-        "python -m mapexrl " + " ".join(sys.argv[1:] if argv_cache is None else argv_cache)
-        + f"\nwall time of this invocation: {wall:.1f} s\n"
-        f"code version: {evaluation.code_version()}\n")
+                                       backend=args.backend, replace=args.replace)
+    where = "KTH test maps" if kth else (
+        f"{len(ms)} map(s) from {resolve_data_dir(cfg.data_dir)}" if args.maps != "test"
+        else f"{len(ms)} GENERATED maps (no KTH data)")
+    title = f"{len(df)} episodes, predictor '{args.predictor}', {where}"
+    paths = tables.build_table2(df, out, title, paper=kth)
+    n_run = df.attrs.get("n_run", 0)
+    command = "python -m mapexrl " + " ".join(sys.argv[1:] if argv_cache is None else argv_cache)
+    if not evaluation.log_invocation(out / "command.txt", command, n_run, len(df), wall):
+        print(f"all {len(df)} episodes were finished already: nothing run, "
+              f"{out / 'command.txt'} kept")
     print(paths["md"].read_text())
-    print(f"wall time {wall:.1f} s; results in {out}")
+    print(f"wall time {wall:.1f} s ({n_run} episode(s) run); results in {out}")
     return 0
 
 
@@ -160,11 +204,17 @@ def main(argv=None) -> int:
                    + ", or package.module:ClassName for a planner of your own")
     p.add_argument("--maps", default="test", help="train, test, all, * or comma-separated ids")
     p.add_argument("--data", help="folder of maps in MapEx format (a user's own buildings)")
-    p.add_argument("--predictor", default="observed",
-                   help="predictor used by the planners and for the IoU: " + ", ".join(registry.PREDICTORS)
+    p.add_argument("--predictor", default="ensemble",
+                   help="predictor used by the planners and for the IoU (default: the learned "
+                   "ensemble; 'observed' for the observed map only): " + ", ".join(registry.PREDICTORS)
                    + ", ensemble:DIR or package.module:ClassName")
     _add_options(p, ("starts", "seed", "budget", "top_n"))
-    p.add_argument("--out", help="output folder (default results/evaluation/<predictor>)")
+    p.add_argument("--out", help="output folder (default work/evaluation/<predictor>; the "
+                                 "committed results/ change only through the pipeline or --out)")
+    p.add_argument("--replace", action="store_true",
+                   help="run again the finished episodes in --out that another run produced "
+                        "(another predictor, seed, budget, policy or library); without it such a "
+                        "folder is refused")
     p.add_argument("--policy-dir", help="folder of trained policies (<dir>/<variant>/policy.pt) to "
                                         "use instead of the committed weights/policies")
     p.add_argument("--jobs", type=int, default=-1, help="worker processes (-1 = all cores)")
@@ -187,6 +237,6 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         return args.fn(args)
-    except (maps.MapFormatError, maps.MapsNotFoundError, ValueError) as exc:
+    except (maps.MapFormatError, maps.MapsNotFoundError, ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

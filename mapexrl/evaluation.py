@@ -12,7 +12,9 @@ connect with ``ray.init(address=...)`` or set ``RAY_ADDRESS`` first).
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
+import hashlib
 import json
 import re
 import time
@@ -24,7 +26,7 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from . import registry
-from .artifacts import atomic_write, atomic_write_text, code_version
+from .artifacts import atomic_write, atomic_write_text, code_version, library_sha
 from .config import REPO_ROOT, Config
 from .maps import Map, load_map
 from .planners import run_episode
@@ -35,7 +37,7 @@ from .starts import (STARTS_PER_MAP, STARTS_SEED, STARTS_VERSION, draw_eval_star
 
 __all__ = ["Episode", "RunSpec", "code_version", "draw_eval_starts", "episodes_for", "evaluate",
            "episode_seed", "finished", "load_episode", "load_eval_starts", "load_rows", "row_key", "run_job", "run_protocol",
-           "stale", "starts_file", "weights_tags", "STARTS_PER_MAP", "STARTS_SEED",
+           "RunMismatch", "config_sha", "expected_identity", "log_invocation", "mismatches", "starts_file", "weights_tags", "STARTS_PER_MAP", "STARTS_SEED",
            "STARTS_VERSION"]
 
 
@@ -97,6 +99,8 @@ class RunSpec:
     """Threads per worker for a torch predictor/policy (workers x threads <= cores)."""
     policy_dir: str | None = None
     """Folder of trained policies (``<dir>/<variant>/policy.pt``); None: the committed weights."""
+    library_sha: str = ""
+    """:func:`mapexrl.artifacts.library_sha` of the code that runs the episodes."""
 
 
 def weights_tags(method: str, spec: RunSpec, map_id: str | None = None) -> dict:
@@ -119,6 +123,7 @@ def run_job(ep: Episode, spec: RunSpec, cfg: Config = Config()) -> dict:
            "start_row": ep.start[0], "start_col": ep.start[1], "seed": ep.seed,
            **{k: v for k, v in summary.items() if k not in ("map", "start_row", "start_col")},
            "wall_time_s": time.perf_counter() - t, "code_version": spec.code_version,
+           "library_sha": spec.library_sha, "config_sha": config_sha(cfg),
            "kth": spec.kth, "predictor_precision": getattr(sim.predictor, "precision", ""),
            **weights_tags(ep.method, spec, ep.map_id)}
     folder = Path(spec.out_dir) / "episodes"
@@ -131,9 +136,36 @@ def run_job(ep: Episode, spec: RunSpec, cfg: Config = Config()) -> dict:
     return row
 
 
-def stale(out_dir: str | Path, episodes: Iterable[Episode], spec: RunSpec) -> list[str]:
-    """Keys of finished episodes whose recorded weights differ from the current ones (rows
-    written before the tags existed carry none and count as current)."""
+#: what must be equal for a finished episode to stand for a requested one (besides its file name)
+IDENTITY_FIELDS = ("start_row", "start_col", "seed", "predictor", "policy_sha", "predictor_sha",
+                   "config_sha", "library_sha")
+
+
+class RunMismatch(ValueError):
+    """The output folder holds finished episodes of another run (one-line message)."""
+
+
+def config_sha(cfg: Config) -> str:
+    """Short hash of everything in ``cfg`` that changes an episode (budget, N, reward, ...): not
+    the data folder's path, nor how many starts a run asks for."""
+    d = cfg.to_dict()
+    d.pop("data_dir", None)
+    d["evaluation"] = {k: v for k, v in d["evaluation"].items() if k != "starts"}
+    return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:12]
+
+
+def expected_identity(ep: Episode, spec: RunSpec, cfg: Config) -> dict:
+    """The :data:`IDENTITY_FIELDS` a row of episode ``ep`` of this run carries."""
+    return {"start_row": ep.start[0], "start_col": ep.start[1], "seed": ep.seed,
+            "predictor": spec.predictor, **weights_tags(ep.method, spec, ep.map_id),
+            "config_sha": config_sha(cfg), "library_sha": spec.library_sha}
+
+
+def mismatches(out_dir: str | Path, episodes: Iterable[Episode], spec: RunSpec,
+               cfg: Config = Config()) -> list[tuple[str, str, object, object]]:
+    """Finished episodes in ``out_dir`` with a requested episode's file name that another run
+    produced: (key, first differing field, value in the folder, value asked for). A row that
+    lacks a field (written before it was recorded) differs in it."""
     folder = Path(out_dir) / "episodes"
     out = []
     for ep in episodes:
@@ -141,10 +173,34 @@ def stale(out_dir: str | Path, episodes: Iterable[Episode], spec: RunSpec) -> li
         if not path.exists():
             continue
         row = json.loads(path.read_text())
-        now = weights_tags(ep.method, spec, ep.map_id)
-        if any(k in row and row[k] != v for k, v in now.items()):
-            out.append(ep.key)
+        for field, want in expected_identity(ep, spec, cfg).items():
+            if row.get(field) != want:
+                out.append((ep.key, field, row.get(field), want))
+                break
     return out
+
+
+def _mismatch_message(out: Path, bad) -> str:
+    key, field, have, want = bad[0]
+    have = "not recorded" if have is None else repr(have)
+    return (f"{out}: {len(bad)} finished episode(s) come from another run ({field} {have} there, "
+            f"{want!r} asked; e.g. episodes/{key}.json). Use another --out, or --replace to run "
+            f"them again")
+
+
+def log_invocation(path: str | Path, command: str, n_run: int, n_total: int, wall_s: float) -> bool:
+    """Record one evaluation call in ``path`` (``command.txt``) without losing the run that made
+    the outputs: a call that ran nothing leaves the file alone; one that ran every episode
+    starts it anew; a top-up (some episodes) appends. Returns whether the file changed."""
+    path = Path(path)
+    if n_run == 0 and path.exists():
+        return False
+    line = (f"{command}\n  {time.strftime('%Y-%m-%d %H:%M:%S')}: ran {n_run} of {n_total} "
+            f"episodes, wall time {wall_s:.1f} s, code version {code_version()}, "
+            f"library {library_sha()}\n")
+    old = path.read_text() if path.exists() and n_run < n_total else ""
+    atomic_write_text(path, old + line)
+    return True
 
 
 def finished(out_dir: str | Path) -> set[str]:
@@ -166,25 +222,38 @@ def load_episode(out_dir: str | Path, key: str) -> dict:
 
 
 def evaluate(episodes: Iterable[Episode], spec: RunSpec, cfg: Config = Config(),
-             n_jobs: int = -1, backend: str = "loky", progress: bool = True):
-    """Run the episodes not finished yet; returns the DataFrame of all finished rows.
+             n_jobs: int = -1, backend: str = "loky", progress: bool = True,
+             replace: bool = False):
+    """Run the episodes not finished yet; returns the DataFrame of all finished rows
+    (``df.attrs["n_run"]``: how many this call ran).
+
+    A finished episode is reused only when it is the same episode of the same run (its start
+    cell, seed, predictor, weights, config and library: :func:`mismatches`); otherwise the call
+    raises :class:`RunMismatch` before running anything, or with ``replace`` runs those again.
+    A call that runs nothing rewrites no file (``config.json``, ``episodes.csv``).
 
     Args:
         episodes: what to run.
         spec: output folder, predictor, data folder.
         n_jobs: worker processes (-1 = all local cores).
         backend: ``"loky"`` (local processes) or ``"ray"`` (a Ray cluster, optional dependency).
+        replace: run again the finished episodes that another run produced.
     """
     from joblib import Parallel, delayed, parallel_config
     from tqdm.auto import tqdm
 
     out = Path(spec.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     episodes = list(episodes)
-    old = stale(out, episodes, spec)
-    if old:
-        print(f"{len(old)} finished episode(s) were run with other weights: running them again")
-        for key in old:
+    if not spec.library_sha:
+        spec = dataclasses.replace(spec, library_sha=library_sha())
+    bad = mismatches(out, episodes, spec, cfg)
+    if bad and not replace:
+        raise RunMismatch(_mismatch_message(out, bad))
+    out.mkdir(parents=True, exist_ok=True)
+    if bad:
+        print(f"{len(bad)} finished episode(s) came from another run ({bad[0][1]} differs): "
+              f"running them again")
+        for key, *_ in bad:
             for suffix in (".json", ".npz"):
                 (out / "episodes" / f"{key}{suffix}").unlink(missing_ok=True)
     # half-written files of a run that was killed (a worker's pool torn down mid-write)
@@ -196,9 +265,10 @@ def evaluate(episodes: Iterable[Episode], spec: RunSpec, cfg: Config = Config(),
     for key in ("out_dir", "data_dir", "policy_dir"):  # paths inside the repository are recorded relative to it
         if run[key] and Path(run[key]).resolve().is_relative_to(REPO_ROOT):
             run[key] = str(Path(run[key]).resolve().relative_to(REPO_ROOT))
-    atomic_write_text(out / "config.json", json.dumps(
-        {"config": cfg.to_dict(), "run": run, "n_episodes_requested": len(done) + len(todo)},
-        indent=1))
+    if todo or not (out / "config.json").exists():
+        atomic_write_text(out / "config.json", json.dumps(
+            {"config": cfg.to_dict(), "run": run, "n_episodes_requested": len(done) + len(todo)},
+            indent=1))
     if todo:
         if backend == "ray":
             try:
@@ -217,27 +287,34 @@ def evaluate(episodes: Iterable[Episode], spec: RunSpec, cfg: Config = Config(),
     df = load_rows(out)
     if len(df):
         df = df.sort_values(["method", "map", "start_index"]).reset_index(drop=True)
-        atomic_write(out / "episodes.csv", lambda tmp: df.to_csv(tmp, index=False))
+        if todo or not (out / "episodes.csv").exists():
+            atomic_write(out / "episodes.csv", lambda tmp: df.to_csv(tmp, index=False))
+    df.attrs["n_run"] = len(todo)
     return df
 
 
 def run_protocol(methods: Sequence[str], maps_: Sequence[Map], out_dir: str | Path,
                  predictor: str = "ensemble", cfg: Config = Config(), kth: bool = True,
                  policy_dir: str | None = None, n_jobs: int = -1, backend: str = "loky",
-                 progress: bool = True):
+                 progress: bool = True, replace: bool = False):
     """The evaluation protocol, as the CLI (``evaluate``) and notebook 04 run it: the first
     ``cfg.evaluation.starts`` fixed starts of each map (:func:`load_eval_starts`), every method
-    from each, seeded by ``cfg.evaluation.seed``; finished episodes in ``out_dir`` are reused.
-    Returns this protocol's rows (``out_dir`` may hold others; a ``key`` column names each
-    episode's files) and the wall time of the call (s)."""
+    from each, seeded by ``cfg.evaluation.seed``; finished episodes of the same run in
+    ``out_dir`` are reused (``replace``: see :func:`evaluate`). Returns this protocol's rows
+    (``out_dir`` may hold others; a ``key`` column names each episode's files; ``attrs["n_run"]``
+    how many episodes this call ran) and the wall time of the call (s)."""
     starts = load_eval_starts(maps_, n=cfg.evaluation.starts, seed=cfg.evaluation.seed)
     episodes = episodes_for(methods, starts, seed=cfg.evaluation.seed)
     spec = RunSpec(out_dir=str(out_dir), predictor=predictor, data_dir=cfg.data_dir,
                    code_version=code_version(), kth=kth,
-                   policy_dir=str(policy_dir) if policy_dir else None)
+                   policy_dir=str(policy_dir) if policy_dir else None, library_sha=library_sha())
     t = time.perf_counter()
-    df = evaluate(episodes, spec, cfg, n_jobs=n_jobs, backend=backend, progress=progress)
+    df = evaluate(episodes, spec, cfg, n_jobs=n_jobs, backend=backend, progress=progress,
+                  replace=replace)
     wall = time.perf_counter() - t
     keys = {e.key for e in episodes}
-    df = df.assign(key=[row_key(r) for r in df.itertuples()])
-    return df[df["key"].isin(keys)].reset_index(drop=True), wall
+    n_run = df.attrs.get("n_run", 0)
+    df = df.assign(key=[row_key(r) for r in df.itertuples()]) if len(df) else df.assign(key=[])
+    df = df[df["key"].isin(keys)].reset_index(drop=True)
+    df.attrs["n_run"] = n_run
+    return df, wall

@@ -123,6 +123,20 @@ def available_maps(data_dir: str | os.PathLike | None = None) -> list[str]:
                   if p.is_dir() and all((p / f).is_file() for f in REQUIRED_FILES))
 
 
+def incomplete_map_folders(data_dir: str | os.PathLike | None = None) -> list[tuple[Path, str]]:
+    """Folders under the data folder that hold some but not all of :data:`REQUIRED_FILES`, with
+    the first missing file's name: half-copied maps, which ``"*"`` must not skip in silence."""
+    root = resolve_data_dir(data_dir)
+    if not root.is_dir():
+        return []
+    out = []
+    for p in sorted(root.iterdir()):
+        have = [(p / f).is_file() for f in REQUIRED_FILES] if p.is_dir() else []
+        if any(have) and not all(have):
+            out.append((p, REQUIRED_FILES[have.index(False)]))
+    return out
+
+
 def _read_array(path: Path) -> np.ndarray:
     if not path.is_file():
         raise MapFormatError(f"{path}: file not found (a MapEx map folder holds "
@@ -238,6 +252,12 @@ def load_maps(maps: str | list[str] = "all", data_dir: str | os.PathLike | None 
     root = resolve_data_dir(data_dir)
     if maps == "*":
         ids = available_maps(root)
+        broken = incomplete_map_folders(root)
+        if broken:
+            folder, missing = broken[0]
+            raise MapFormatError(f"{folder}: {missing} missing (a MapEx map folder holds "
+                                 f"{' and '.join(REQUIRED_FILES)})"
+                                 + (f"; {len(broken) - 1} more such folder(s)" if len(broken) > 1 else ""))
         if not ids:
             raise MapsNotFoundError(missing_maps_message(root))
     elif isinstance(maps, str):

@@ -56,10 +56,13 @@ def map_label(map_id: str) -> str:
     return splits()["paper_names"].get(map_id, map_id)
 
 
-def summarise(rows: pd.DataFrame, metrics=("reward", "final_iou")) -> pd.DataFrame:
+def summarise(rows: pd.DataFrame, metrics=("reward", "final_iou"), paper: bool = True
+              ) -> pd.DataFrame:
     """Tidy table: one row per (method, map label, metric) with mean, ci, n, and the paper's
-    mean/ci where the paper has them. Maps keep the paper's Map 1..5 order; Combined last."""
-    paper = paper_results()
+    mean/ci where the paper has them (``paper=False``, e.g. other maps than the KTH test maps:
+    none). Maps keep the paper's Map 1..5 order; Combined last."""
+    use_paper = paper
+    paper = paper_results() if use_paper else {"table2": {}}
     out = []
     labels = sorted({map_label(m) for m in rows["map"]},
                     key=lambda s: (not s.startswith("Map "), s))
@@ -88,13 +91,18 @@ def _percent(rew, a, b, label) -> float:
     return np.nan
 
 
+def _has_paper(summary: pd.DataFrame) -> bool:
+    """Whether the summary carries the paper's numbers (built with ``paper=True``)."""
+    return bool(summary["paper_mean"].notna().any())
+
+
 def improvements(summary: pd.DataFrame, every_method: bool = False) -> pd.DataFrame:
     """% reward improvements of MapExRL, ours beside the paper's, where both methods ran: the
     four the paper quotes (its own figures), and with ``every_method`` also MapExRL over every
     other method, per map and combined (the paper's % computed from its Table II; ``quoted``
     says which)."""
     rew = summary[summary.metric == "reward"].set_index(["method", "map"])["mean"]
-    paper = paper_results()
+    paper = paper_results() if _has_paper(summary) else {"improvements": [], "table2": {}}
     names = method_names()
     out = []
     for item in paper["improvements"]:
@@ -112,7 +120,7 @@ def improvements(summary: pd.DataFrame, every_method: bool = False) -> pd.DataFr
                 out.append({"comparison": f"MapExRL over {names.get(b, b)}, {label}",
                             "ours_percent": _percent(rew, "mapexrl", b, label),
                             "paper_percent": pp, "quoted": False})
-    return pd.DataFrame(out)
+    return pd.DataFrame(out, columns=["comparison", "ours_percent", "paper_percent", "quoted"])
 
 
 def _fmt(mean, ci, digits):
@@ -129,9 +137,10 @@ def markdown_table2(summary: pd.DataFrame, title: str = "") -> str:
     lines = []
     if title:
         lines += [f"**{title}**", ""]
+    note = "; *paper in italics*" if _has_paper(summary) else ""
     for metric, digits, label in (("reward", 0, "Reward"), ("final_iou", 2, "IoU")):
         sub = summary[summary.metric == metric]
-        lines.append(f"{label} (mean ± 95 % CI; *paper in italics*)")
+        lines.append(f"{label} (mean ± 95 % CI{note})")
         lines.append("")
         lines.append("| method | " + " | ".join(maps_) + " |")
         lines.append("|---" * (len(maps_) + 1) + "|")
@@ -159,11 +168,13 @@ def markdown_table2(summary: pd.DataFrame, title: str = "") -> str:
     return "\n".join(lines)
 
 
-def write_table2(rows: pd.DataFrame, out_dir: str | Path, title: str = "") -> dict[str, Path]:
-    """Write table2.md and table2.csv (tidy) into ``out_dir``; returns their paths."""
+def write_table2(rows: pd.DataFrame, out_dir: str | Path, title: str = "",
+                 paper: bool = True) -> dict[str, Path]:
+    """Write table2.md and table2.csv (tidy) into ``out_dir``; returns their paths. ``paper``:
+    the paper's numbers beside ours (only for the KTH test maps)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    summary = summarise(rows)
+    summary = summarise(rows, paper=paper)
     paths = {"csv": out_dir / "table2.csv", "md": out_dir / "table2.md"}
     summary.to_csv(paths["csv"], index=False)
     paths["md"].write_text(markdown_table2(summary, title) + "\n")
@@ -171,20 +182,20 @@ def write_table2(rows: pd.DataFrame, out_dir: str | Path, title: str = "") -> di
 
 
 def build_table2(rows: pd.DataFrame, out_dir: str | Path, title: str = "",
-                 untrained=()) -> dict:
+                 untrained=(), paper: bool = True) -> dict:
     """Table II and what goes with it, from the episode rows, into ``out_dir``: ``table2.md``,
     ``table2.csv`` (tidy), ``table2.tex``, ``improvements.csv`` (MapExRL over every method, the
     paper's beside) and ``ranking.csv``. Methods in Table II order (:func:`table2_order`).
     ``untrained``: methods left out for want of a trained policy (noted under the table). Returns
     the paths, the ``summary`` (:func:`summarise`) and ``ranking`` tables and the ``rows`` in
-    Table II order."""
+    Table II order. ``paper=False`` (maps other than the KTH test maps): no paper numbers."""
     out_dir = Path(out_dir)
     order = table2_order(rows["method"])
     rows = rows.assign(method=pd.Categorical(rows["method"], order, ordered=True))
     rows = rows.sort_values(["method", "map", "start_index"]).assign(
         method=lambda d: d["method"].astype(str))
-    paths = write_table2(rows, out_dir, title)
-    summary = summarise(rows)
+    paths = write_table2(rows, out_dir, title, paper)
+    summary = summarise(rows, paper=paper)
     paths["tex"] = out_dir / "table2.tex"
     paths["tex"].write_text(latex_table2(summary))
     paths["improvements"] = out_dir / "improvements.csv"
@@ -232,7 +243,9 @@ def latex_table2(summary: pd.DataFrame) -> str:
     lines = [r"\begin{tabular}{l" + "c" * len(maps_) + "}", r"\toprule",
              " & " + " & ".join(rf"\textbf{{{_tex(m)}}}" for m in maps_) + r" \\ \midrule"]
     for method in dict.fromkeys(summary["method"]):
-        for source, label in (("mean", _tex(names.get(method, method))), ("paper_mean", "\\quad paper")):
+        sources = (("mean", _tex(names.get(method, method))),) + (
+            (("paper_mean", "\\quad paper"),) if _has_paper(summary) else ())
+        for source, label in sources:
             cells = []
             for m in maps_:
                 if (method, m) not in rew.index:
@@ -313,7 +326,7 @@ def ranking(summary: pd.DataFrame) -> pd.DataFrame:
     names = method_names()
     comb = summary[(summary.metric == "reward") & (summary["map"] == COMBINED)]
     ours = comb.sort_values("mean", ascending=False)
-    paper = paper_results()["table2"]
+    paper = paper_results()["table2"] if _has_paper(summary) else {}
     theirs = sorted((m for m in ours["method"] if m in paper),
                     key=lambda m: -paper[m][COMBINED][0])
     out = []

@@ -44,7 +44,6 @@ import numpy as np
 from IPython.display import Image, Markdown, display
 
 from mapexrl import evaluation, tables, viz
-from mapexrl.artifacts import code_version
 from mapexrl.config import REPO_ROOT, configure
 from mapexrl.pipeline import profile_setup
 from mapexrl.sources import maps_for
@@ -68,9 +67,11 @@ display(Markdown(f"**Maps:** {'KTH floor plans' if test.kth else '**GENERATED fl
 if (reevaluate or from_scratch) and out.exists():
     shutil.rmtree(out)
 before = evaluation.finished(out)
+# replace=True: finished episodes of another run (other weights, config or library) are run again
 rows, wall = evaluation.run_protocol(setup.methods, test.maps, out, setup.predictor, cfg, kth=test.kth,
-                                     policy_dir=setup.policy_dir, n_jobs=jobs)
-print(f"{len(rows)} episodes ({len(set(rows.key) - before)} of them new) in {wall:.1f} s")
+                                     policy_dir=setup.policy_dir, n_jobs=jobs, replace=True)
+n_run = rows.attrs["n_run"]
+print(f"{len(rows)} episodes ({n_run} of them run now) in {wall:.1f} s")
 rows.groupby("method")[["reward", "final_iou", "wall_time_s"]].mean().round(3)
 
 # %% [markdown]
@@ -79,13 +80,15 @@ rows.groupby("method")[["reward", "final_iou", "wall_time_s"]].mean().round(3)
 # %%
 title = (f"{len(rows)} episodes ({cfg.evaluation.starts} starts x {len(test.maps)} maps x {rows.method.nunique()} methods), "
          f"predictor '{setup.pred_label}', {'KTH maps' if test.kth else 'GENERATED maps (no KTH data)'}")
-table = tables.build_table2(rows, table_dir, title, untrained=setup.untrained)
+table = tables.build_table2(rows, table_dir, title, untrained=setup.untrained, paper=test.kth)
 rows = table["rows"]  # in Table II order
-(table_dir / "command.txt").write_text(
+# provenance: a call that ran no episode keeps the record of the run that did
+evaluation.log_invocation(
+    table_dir / "command.txt",
     f"notebooks/04_evaluate.ipynb via papermill (./reproduce.sh, profile {profile}); executed copy in "
-    f"results/notebooks/04_evaluate{sfx}.ipynb\nepisodes: {out.relative_to(REPO_ROOT) if out.is_relative_to(REPO_ROOT) else out} "
-    f"(config.json there), predictor {setup.pred_label}, policies {setup.policy_dir or 'weights/policies'}\n"
-    f"wall time of the evaluation call: {wall:.1f} s\ncode version: {code_version()}\n")
+    f"results/notebooks/04_evaluate{sfx}.ipynb; episodes in {out.relative_to(REPO_ROOT) if out.is_relative_to(REPO_ROOT) else out} "
+    f"(config.json there), predictor {setup.pred_label}, policies {setup.policy_dir or 'weights/policies'}",
+    n_run, len(rows), wall)
 display(Markdown(table["md"].read_text()))
 display(Markdown("**Ranking by combined reward** (ours beside the paper's)\n\n" + tables.df_to_markdown(table["ranking"], digits=0, index=False)))
 

@@ -5,7 +5,7 @@
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
-#       jupytext_version: 1.19.6
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3
 #     language: python
@@ -94,7 +94,7 @@ else:
     for name, eps in us.study_episodes(methods, starts).items():
         spec = evaluation.RunSpec(out_dir=str(folders[name]), predictor=predictor, data_dir=data_dir,
                                   code_version=evaluation.code_version(), kth=test.kth, policy_dir=policy_dir)
-        rows = evaluation.evaluate(eps, spec, n_jobs=jobs)
+        rows = evaluation.evaluate(eps, spec, n_jobs=jobs, replace=True)  # never reuse another run's episodes
         keys = {e.key for e in eps}
         rows = rows[[evaluation.row_key(r) in keys for r in rows.itertuples()]]
         parts.append(us.table1_rows(rows, name, labels))

@@ -85,10 +85,10 @@ if rerun_training_maps or from_scratch or quick or not (train_dir / "episodes.cs
     methods = ["mapex", "mapexrl", "random", "utility_greedy", "prediction_greedy", "random_utility_top_n"]
     train_rows, wall = evaluation.run_protocol(methods, train_maps, train_dir, predictor_name, cfg, kth=train.kth,
                                                policy_dir=REPO_ROOT / "work" / "quick" / "policies" if quick else None,
-                                               n_jobs=jobs)
-    (train_dir / "command.txt").write_text(f"notebooks/06_diagnostics.ipynb (stage 06): evaluation.run_protocol({methods}, "
-                                           f"training maps, {cfg.evaluation.starts} starts, predictor {predictor_name})\n"
-                                           f"wall time {wall:.1f} s\n")
+                                               n_jobs=jobs, replace=True)
+    evaluation.log_invocation(train_dir / "command.txt", f"notebooks/06_diagnostics.ipynb (stage 06): evaluation.run_protocol({methods}, "
+                              f"training maps, {cfg.evaluation.starts} starts, predictor {predictor_name})",
+                              train_rows.attrs["n_run"], len(train_rows), wall)
 ckpts = {diag / f"{where}_ckpt{c}": f"ckpt{c}" for where, c in (("train_maps", 5500), ("train_maps", 8000), ("test_maps", 8000))}
 train_sources = [train_dir, diag / "train_maps_no_pred", *list(ckpts)[:2]]
 if "utility_greedy" not in set(pairs.load_episodes([train_dir]).get("method", [])):

@@ -39,7 +39,7 @@ def test_cli_budget_reaches_the_episodes(tmp_path, capsys):
     out = tmp_path / "out"
     rc = cli.main(["evaluate", "--methods", "nearest", "--maps", "alpha", "--data",
                    str(tmp_path / "maps"), "--starts", "2", "--budget", "25", "--top-n", "3",
-                   "--out", str(out), "--jobs", "1"])
+                   "--out", str(out), "--jobs", "1", "--predictor", "observed"])
     assert rc == 0
     rows = pd.read_csv(out / "episodes.csv")
     assert len(rows) == 2 and rows["steps"].max() <= 25 and (rows["end_reason"] == "budget").all()

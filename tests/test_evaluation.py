@@ -118,24 +118,71 @@ def test_fixed_starts_file_is_valid():
     assert all(len(v) == 15 for v in doc["maps"].values())
 
 
-def test_episodes_rerun_when_their_weights_change(tmp_path, monkeypatch):
-    """A finished episode of a trained policy is run again once the policy file changes."""
-    from mapexrl import planners
+def test_finished_episodes_of_another_run_are_never_reused(tmp_path):
+    """A finished episode stands for a requested one only when its weights, start, seed,
+    predictor, config and library are the same; otherwise the call refuses, or replaces it."""
+    from mapexrl.config import configure
     pol = tmp_path / "policies" / "mapexrl"
     pol.mkdir(parents=True)
     (pol / "policy.pt").write_bytes(b"first")
-    spec = evaluation.RunSpec(out_dir=str(tmp_path / "out"), policy_dir=str(tmp_path / "policies"))
+    spec = evaluation.RunSpec(out_dir=str(tmp_path / "out"), policy_dir=str(tmp_path / "policies"),
+                              library_sha="lib1")
+    cfg = configure()
     ep = evaluation.Episode("mapexrl", "m", 0, (1, 1), 0)
     folder = tmp_path / "out" / "episodes"
     folder.mkdir(parents=True)
-    row = {"method": "mapexrl", **evaluation.weights_tags("mapexrl", spec)}
+    row = {"method": "mapexrl", **evaluation.expected_identity(ep, spec, cfg)}
     (folder / f"{ep.key}.json").write_text(json.dumps(row))
-    assert row["policy_sha"] and evaluation.stale(tmp_path / "out", [ep], spec) == []
+    assert row["policy_sha"] and evaluation.mismatches(tmp_path / "out", [ep], spec, cfg) == []
+    # another seed, budget, predictor, library: each is another run
+    assert evaluation.mismatches(tmp_path / "out", [evaluation.Episode("mapexrl", "m", 0, (1, 1), 5)],
+                                 spec, cfg)[0][1] == "seed"
+    assert evaluation.mismatches(tmp_path / "out", [ep], spec, configure(budget=99))[0][1] == "config_sha"
+    import dataclasses
+    assert evaluation.mismatches(tmp_path / "out", [ep], dataclasses.replace(spec, predictor="ensemble"),
+                                 cfg)[0][1] == "predictor"
+    assert evaluation.mismatches(tmp_path / "out", [ep], dataclasses.replace(spec, library_sha="lib2"),
+                                 cfg)[0][1] == "library_sha"
     (pol / "policy.pt").write_bytes(b"second")
-    assert evaluation.stale(tmp_path / "out", [ep], spec) == [ep.key]
-    # rows written before the tags existed count as current
+    assert evaluation.mismatches(tmp_path / "out", [ep], spec, cfg)[0][1] == "policy_sha"
+    with pytest.raises(evaluation.RunMismatch, match="policy_sha .* there.*--replace"):
+        evaluation.evaluate([ep], spec, cfg, progress=False)
+    # rows written before the identities were recorded count as another run
     (folder / f"{ep.key}.json").write_text(json.dumps({"method": "mapexrl"}))
-    assert evaluation.stale(tmp_path / "out", [ep], spec) == []
+    assert "not recorded" in str(pytest.raises(evaluation.RunMismatch, evaluation.evaluate, [ep],
+                                               spec, cfg, progress=False).value)
+
+
+def test_rerun_with_another_predictor_is_refused_then_replaced(tmp_path, data_dir):
+    first = run(data_dir, tmp_path, ["nearest"], n_starts=1)
+    assert set(first.predictor) == {"observed"}
+    ms = [load_map(n, data_dir) for n in ("alpha", "beta")]
+    eps = evaluation.episodes_for(["nearest"], evaluation.load_eval_starts(ms, n=1, seed=1), seed=1)
+    spec = evaluation.RunSpec(out_dir=str(tmp_path), predictor="oracle", data_dir=str(data_dir))
+    config_before = (tmp_path / "config.json").read_text()
+    with pytest.raises(evaluation.RunMismatch, match="predictor 'observed' there, 'oracle' asked"):
+        evaluation.evaluate(eps, spec, n_jobs=1, progress=False)
+    assert (tmp_path / "config.json").read_text() == config_before  # refused before writing
+    df = evaluation.evaluate(eps, spec, n_jobs=1, progress=False, replace=True)
+    assert set(df.predictor) == {"oracle"} and df.attrs["n_run"] == 2
+
+
+def test_a_call_that_runs_nothing_keeps_the_provenance(tmp_path, data_dir):
+    run(data_dir, tmp_path, ["nearest"], n_starts=1)
+    files = ("config.json", "episodes.csv")
+    mtimes = {f: (tmp_path / f).stat().st_mtime_ns for f in files}
+    assert oct((tmp_path / "config.json").stat().st_mode & 0o777) == "0o644"
+    df = run(data_dir, tmp_path, ["nearest"], n_starts=1)
+    assert df.attrs["n_run"] == 0
+    assert {f: (tmp_path / f).stat().st_mtime_ns for f in files} == mtimes
+    log = tmp_path / "command.txt"
+    assert evaluation.log_invocation(log, "first", 2, 2, 80.0)
+    assert not evaluation.log_invocation(log, "again", 0, 2, 0.1)
+    assert evaluation.log_invocation(log, "top-up", 1, 3, 5.0)
+    text = log.read_text()
+    assert "first" in text and "wall time 80.0 s" in text and "top-up" in text and "again" not in text
+    assert evaluation.log_invocation(log, "fresh", 3, 3, 9.0)
+    assert "first" not in log.read_text()
 
 
 def test_held_out_tags_follow_the_map_building(tmp_path, monkeypatch):
