@@ -103,8 +103,16 @@ def test_finetuned_ensemble_loads_as_a_predictor_and_refuses_test_maps(tmp_path)
     cfg = PROFILES["quick"]
     pretrain_trunk(tmp_path / "ens" / "trunk", cfg, SMALL, progress=False)
     maps_ = [generated_map(7), generated_map(8)]       # stand-ins for the training maps
+    # members one at a time (as parallel processes would), then the manifest
+    for k in (1, 0):
+        assert finetune_ensemble(maps_, tmp_path / "ens", tmp_path / "ens" / "trunk", "quick",
+                                 members=MEMBERS[:2], progress=False, only=[k], threads=1) is None
+        assert (tmp_path / "ens" / f"member_{k}" / "weights.pt").exists()
+        assert not (tmp_path / "ens" / "manifest.json").exists()
+    w1 = (tmp_path / "ens" / "member_1" / "weights.pt").stat().st_mtime_ns
     out = finetune_ensemble(maps_, tmp_path / "ens", tmp_path / "ens" / "trunk", "quick",
                             members=MEMBERS[:2], progress=False)
+    assert (tmp_path / "ens" / "member_1" / "weights.pt").stat().st_mtime_ns == w1   # not redone
     manifest = __import__("json").loads((out / "manifest.json").read_text())
     assert [m["recipe"] for m in manifest["members"]] == list(MEMBERS[:2])
     pred = EnsemblePredictor(out, device="cpu", precision="fp32")

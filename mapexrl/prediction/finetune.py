@@ -19,6 +19,7 @@ import json
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 import torch
@@ -112,11 +113,16 @@ def _trunk_model(trunk_dir: Path, model_cfg: FFCConfig):
 def finetune_ensemble(maps_: list[Map], out_dir: str | Path = DEFAULT_FFC_WEIGHTS,
                       trunk_dir: str | Path = DEFAULT_TRUNK, profile: str = "paper",
                       held_out_building: str | None = None, members=MEMBERS,
-                      progress: bool = True, max_minutes: float | None = None) -> Path | None:
+                      progress: bool = True, max_minutes: float | None = None,
+                      only: Sequence[int] | None = None, threads: int | None = None
+                      ) -> Path | None:
     """Fine-tune every member from the trunk and write the manifest; resumable (finished members
     are kept, the member in progress resumes from its checkpoint). ``maps_``: the KTH training
-    maps (a test map is an error). Returns the weights folder, or None when ``max_minutes`` ended
-    this call first."""
+    maps (a test map is an error). ``only``: fine-tune just these member indices and write no
+    manifest (so that members can train in parallel processes; a last call without ``only``
+    finds them finished and writes it). ``threads``: torch threads (default: the profile's).
+    Returns the weights folder, or None when ``max_minutes`` ended this call first or ``only``
+    left members to do."""
     out, trunk_dir = Path(out_dir), Path(trunk_dir)
     test = set(split_ids("test"))
     bad = [m.map_id for m in maps_ if m.map_id in test]
@@ -136,8 +142,12 @@ def finetune_ensemble(maps_: list[Map], out_dir: str | Path = DEFAULT_FFC_WEIGHT
     base = PROFILES[profile]
     t0 = time.perf_counter()
     done = []
+    if only is not None and not set(only) <= set(range(len(members))):
+        raise ValueError(f"member indices {sorted(only)}: this ensemble has {len(members)}")
     for k, (st, recipe) in enumerate(zip(sets, members)):
-        cfg = replace(base, **recipe)
+        if only is not None and k not in only:
+            continue
+        cfg = replace(base, **recipe, **({"threads": threads} if threads else {}))
         entries = [PlanEntry(m=by_id[i]) for i in st.kth]
         left = None if max_minutes is None else max_minutes - (time.perf_counter() - t0) / 60
         if left is not None and left <= 0:
@@ -152,6 +162,8 @@ def finetune_ensemble(maps_: list[Map], out_dir: str | Path = DEFAULT_FFC_WEIGHT
         if w is None:
             return None
         done.append({"dir": f"member_{k}", "kth_maps": list(st.kth), "recipe": recipe})
+    if only is not None:
+        return None
     members_meta = [json.loads((out / d["dir"] / "member.json").read_text()) for d in done]
     manifest = {"model": model_dict, "arch": "ffc_unet", "profile": profile,
                 "held_out_building": held_out_building, "members": done,
@@ -173,12 +185,19 @@ def main(argv=None) -> int:
     p.add_argument("--held-out-building", default=None)
     p.add_argument("--data", default=None, help="folder of the KTH maps")
     p.add_argument("--max-minutes", type=float, default=None)
+    p.add_argument("--members", default=None,
+                   help="comma-separated member indices to fine-tune now (no manifest is written; "
+                        "run once more without it when all are done)")
+    p.add_argument("--threads", type=int, default=None, help="torch threads (default 2)")
     a = p.parse_args(argv)
     maps_ = maps_for("train", a.data).maps
     members = MEMBERS[:1] if a.held_out_building else MEMBERS
+    only = [int(k) for k in a.members.split(",")] if a.members else None
     done = finetune_ensemble(maps_, a.out, a.trunk, a.profile, a.held_out_building, members,
-                             max_minutes=a.max_minutes)
-    print(f"finished: {done}" if done else f"stopped after {a.max_minutes} min; rerun to continue")
+                             max_minutes=a.max_minutes, only=only, threads=a.threads)
+    print(f"finished: {done}" if done else ("members done; rerun without --members to write the "
+                                             "manifest" if only else
+                                             f"stopped after {a.max_minutes} min; rerun to continue"))
     return 0
 
 
