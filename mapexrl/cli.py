@@ -5,8 +5,8 @@ Commands:
     draw        draw maps to PNG
     generate    write generated floor plans in MapEx format
     evaluate    run (method, map, start) episodes in parallel and build Table II
-    train       train a policy (mapexrl, no_pred: SAC; motion_primitive: PPO), resuming from
-                its last checkpoint when rerun
+    train       train a policy (mapexrl, no_pred: SAC; motion_primitive: PPO; mapexrl_plus,
+                no_pred_plus: the successors), resuming from its last checkpoint when rerun
 """
 from __future__ import annotations
 
@@ -150,7 +150,23 @@ def _config(args):
     return configure(data=args.data, **{k: getattr(args, k) for k in OPTIONS if hasattr(args, k)})
 
 
+def _cmd_train_plus(args) -> int:
+    """MapExRL+ / No-Pred+ (:mod:`mapexrl.rl.plus`): the quick profile is its smoke run."""
+    from .rl import plus  # torch: only for this command
+    if args.reward_scale is not None or args.generated_maps is not None or args.budget or args.top_n:
+        raise ValueError("--reward-scale, --generated-maps, --budget and --top-n are options of the "
+                         "paper's SAC; MapExRL+ takes its own (python -m mapexrl.rl.plus --help)")
+    cfg = plus.PROFILES["smoke" if args.profile == "quick" else "full"]
+    cfg = replace(cfg, seed=args.train_seed, **({"threads": args.threads} if args.threads else {}))
+    t = time.perf_counter()
+    path = plus.train_plus(args.variant, args.out, cfg, data_dir=args.data)
+    print(f"{args.variant}: {path} ({time.perf_counter() - t:.1f} s in this run)")
+    return 0
+
+
 def _cmd_train(args) -> int:
+    if args.variant in PLUS_VARIANTS:
+        return _cmd_train_plus(args)
     from .rl import training  # torch and SB3: only for this command
     algo = "ppo" if args.variant == "motion_primitive" else "sac"
     extra = {k: v for k, v in (("threads", args.threads), ("reward_scale", args.reward_scale),
@@ -177,6 +193,8 @@ def _cmd_train(args) -> int:
 
 
 argv_cache = None
+#: the successor policies (:mod:`mapexrl.rl.plus`, trained by ``train`` too)
+PLUS_VARIANTS = ("mapexrl_plus", "no_pred_plus")
 
 
 def main(argv=None) -> int:
@@ -222,7 +240,7 @@ def main(argv=None) -> int:
                    help="joblib backend; 'ray' runs the jobs on a Ray cluster")
     p.set_defaults(fn=_cmd_evaluate)
     p = sub.add_parser("train", help="train a policy (resumes from its last checkpoint)")
-    p.add_argument("variant", choices=("mapexrl", "no_pred", "motion_primitive"))
+    p.add_argument("variant", choices=("mapexrl", "no_pred", "motion_primitive") + PLUS_VARIANTS)
     p.add_argument("--profile", choices=("quick", "paper"), default="paper")
     p.add_argument("--seed", dest="train_seed", type=int, default=0,
                    help="seed of SAC / PPO and of the environment (not an evaluation option)")

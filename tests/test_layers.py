@@ -9,7 +9,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 #: mapexrl modules that may be imported inside a function: they load torch and SB3 (seconds),
 #: or select matplotlib's Agg backend, which a notebook user's session must not get by accident
-LAZY_OK = {"mapexrl.prediction.ensemble", "mapexrl.rl.agents", "mapexrl.rl.training",
+LAZY_OK = {"mapexrl.prediction.ensemble", "mapexrl.rl.agents", "mapexrl.rl.training", "mapexrl.rl.plus",
            "mapexrl.viz"}
 #: owned by the study-interface work (its lazy imports point down the layers: the contract holds)
 NOT_CHECKED = {"mapexrl/user_study.py"}

@@ -366,3 +366,22 @@ def test_finetune_bc_weight_reaches_the_actor_only():
         after[w] = (learner.actor.state_dict(), learner.critic.state_dict())
     assert all(torch.equal(after[0.0][1][k], after[1.0][1][k]) for k in after[0.0][1])
     assert not all(torch.equal(after[0.0][0][k], after[1.0][0][k]) for k in after[0.0][0])
+
+
+def test_cli_train_runs_the_successors(tmp_path, monkeypatch, capsys):
+    """`python -m mapexrl train mapexrl_plus` reaches train_plus with the profile's config."""
+    from mapexrl import cli
+    from mapexrl.rl import plus
+    seen = {}
+
+    def fake(variant, out, cfg, data_dir=None):
+        seen.update(variant=variant, out=out, cfg=cfg, data_dir=data_dir)
+        return tmp_path / "policy.pt"
+    monkeypatch.setattr(plus, "train_plus", fake)
+    assert cli.main(["train", "no_pred_plus", "--profile", "quick", "--out", str(tmp_path),
+                     "--seed", "3", "--threads", "1"]) == 0
+    assert seen["variant"] == "no_pred_plus" and seen["out"] == str(tmp_path)
+    assert seen["cfg"] == replace(plus.PROFILES["smoke"], seed=3, threads=1)
+    assert cli.main(["train", "mapexrl_plus"]) == 0 and seen["cfg"] == replace(plus.PROFILES["full"], seed=0)
+    assert cli.main(["train", "mapexrl_plus", "--reward-scale", "2"]) == 2
+    assert "options of the paper's SAC" in capsys.readouterr().err
