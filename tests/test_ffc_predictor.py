@@ -164,3 +164,25 @@ def test_a_committed_portable_checkpoint_continues_the_run(tmp_path):
     for k in whole:
         if whole[k].is_floating_point():
             assert torch.allclose(whole[k], split[k], atol=1e-2), k
+
+
+def test_held_out_training_follows_the_main_recipe(tmp_path):
+    """For the building-scale predictor a held-out ensemble is one member fine-tuned from the
+    main ensemble's trunk, without any floor of the building."""
+    import json
+    from mapexrl.maps import Map
+    from mapexrl.prediction.finetune import MEMBERS, finetune_ensemble
+    from mapexrl.prediction.held_out import train_held_out
+    from mapexrl.sources import generated_map
+
+    g = [generated_map(7), generated_map(8), generated_map(9)]
+    # stand-ins named as training floors: two of building 50052748, one of another
+    maps_ = [Map(i, m.ground_truth, m.valid_space, m.building_mask)
+             for i, m in zip(("50052748", "50052751", "50015847"), g)]
+    main = tmp_path / "main"
+    pretrain_trunk(main / "trunk", PROFILES["quick"], SMALL, progress=False)
+    finetune_ensemble(maps_, main, main / "trunk", "quick", members=MEMBERS[:1], progress=False)
+    out = train_held_out(main, tmp_path / "held" / "50052748", "50052748", "quick", maps_)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["held_out_building"] == "50052748" and len(manifest["members"]) == 1
+    assert manifest["members"][0]["kth_maps"] == ["50015847"]

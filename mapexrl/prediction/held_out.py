@@ -3,7 +3,9 @@
 ``python -m mapexrl.prediction.held_out --building 50052748 [--train]`` scores both on the test
 maps of that building (the quality protocol of :mod:`.quality`) and writes
 ``results/predictor/held_out_<building>.{csv,md}`` with the command beside them. ``--train``
-first trains (or resumes) the held-out ensemble into ``weights/predictor_held_out/<building>``.
+first trains (or resumes) the held-out ensemble into ``weights/predictor_held_out/<building>``
+with the main ensemble's recipe (:func:`train_held_out`); ``--weights`` / ``--held-out-root`` /
+``--results`` point at another main ensemble, its held-out ones and their results folder.
 
 ``python -m mapexrl.prediction.held_out --summary`` gathers what the four buildings wrote into
 ``results/predictor/held_out.{md,csv}``: the quality bars of both ensembles over all test maps,
@@ -13,19 +15,21 @@ ones (``python -m mapexrl evaluate --methods mapex --maps test --predictor ensem
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
 
 import pandas as pd
 
-from ..artifacts import HELD_OUT_ROOT, PREDICTOR_WEIGHTS, held_out_dir
+from ..artifacts import HELD_OUT_ROOT, PREDICTOR_WEIGHTS
 from ..config import REPO_ROOT
 from ..maps import building_of, split_ids
 from ..sources import maps_for
 from ..starts import load_eval_starts
 from ..tables import COMBINED, df_to_markdown, map_label, mean_ci, summarise
 from .ensemble import EnsemblePredictor, train_ensemble
+from .finetune import MEMBERS, finetune_ensemble
 from .figures import quality_curves
 from .quality import evaluate_quality, quality_table, test_snapshots
 
@@ -91,6 +95,23 @@ def summary(results=REPO_ROOT / "results") -> str:
     return text
 
 
+def train_held_out(main_weights: Path, out: Path, building: str, profile: str = "paper",
+                   maps_=None) -> Path:
+    """Train (or resume) the ensemble without ``building`` with the main ensemble's recipe: the
+    compact U-Net's three members, or for the building-scale predictor (``arch`` ``ffc_unet``)
+    one member fine-tuned from the shared pretrained trunk (it never saw a KTH map).
+    ``maps_``: the training maps (default: the KTH training split)."""
+    manifest = json.loads((Path(main_weights) / "manifest.json").read_text())
+    if manifest.get("arch") == "ffc_unet":
+        trunk = Path(main_weights) / "trunk"
+        done = finetune_ensemble(maps_ if maps_ is not None else maps_for("train").maps, out,
+                                 trunk, profile, building, MEMBERS[:1], progress=False)
+        if done is None:
+            raise RuntimeError(f"{out}: fine-tuning stopped early; rerun to continue")
+        return done
+    return train_ensemble(out, profile=profile, seed=0, held_out_building=building)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m mapexrl.prediction.held_out", description=__doc__)
     ap.add_argument("--summary", action="store_true",
@@ -98,6 +119,12 @@ def main(argv=None) -> int:
     ap.add_argument("--building", help="building id (see mapexrl/data/splits.json)")
     ap.add_argument("--train", action="store_true", help="train/resume the held-out ensemble first")
     ap.add_argument("--starts", type=int, default=3, help="fixed starts per test map")
+    ap.add_argument("--weights", default=str(PREDICTOR_WEIGHTS),
+                    help="the main ensemble (default weights/predictor)")
+    ap.add_argument("--held-out-root", default=str(HELD_OUT_ROOT),
+                    help="folder of the held-out ensembles, one sub-folder per building")
+    ap.add_argument("--results", default=str(REPO_ROOT / "results" / "predictor"),
+                    help="folder for held_out_<building>.{csv,md}")
     args = ap.parse_args(argv)
     if args.summary:
         try:
@@ -108,18 +135,18 @@ def main(argv=None) -> int:
         return 0
     if not args.building:
         ap.error("give --building B (one of " + ", ".join(test_buildings()) + ") or --summary")
-    weights = held_out_dir(args.building)
+    main_weights, weights = Path(args.weights), Path(args.held_out_root) / args.building
     if args.train:
-        train_ensemble(weights, profile="paper", seed=0, held_out_building=args.building)
+        train_held_out(main_weights, weights, args.building)
     test = [m for m in maps_for("test").maps if building_of(m.map_id) == args.building]
     if not test:
         print(f"error: no test map in building {args.building}", file=sys.stderr)
         return 2
     t = time.perf_counter()
     snaps = test_snapshots(test, load_eval_starts(test), n_starts=args.starts)
-    q = evaluate_quality(test, snaps, {"ensemble": EnsemblePredictor(PREDICTOR_WEIGHTS),
+    q = evaluate_quality(test, snaps, {"ensemble": EnsemblePredictor(main_weights),
                                        "ensemble_held_out": EnsemblePredictor(weights)})
-    out = REPO_ROOT / "results" / "predictor"
+    out = Path(args.results)
     out.mkdir(parents=True, exist_ok=True)
     q.to_csv(out / f"held_out_{args.building}.csv", index=False)
     table = quality_table(q)
