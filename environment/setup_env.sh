@@ -17,8 +17,10 @@ if ! command -v chromium >/dev/null 2>&1 && [ "$(id -u)" = 0 ] && command -v apt
     || echo "[setup] warning: could not install chromium; tests/test_study_browser.py will be skipped" >&2
 fi
 
+with_ray="${MAPEXRL_WITH_RAY:-0}"   # 1: also the optional Ray backend (requirements-ray.txt)
 stamp_of() {
-  cat "$root/environment/requirements.txt" "$root/environment/lock.txt" "$root/pyproject.toml" \
+  { cat "$root/environment/requirements.txt" "$root/environment/lock.txt" "$root/pyproject.toml"
+    [ "$with_ray" = 1 ] && cat "$root/environment/requirements-ray.txt"; true; } \
     | sha256sum | cut -d' ' -f1
 }
 want="$(stamp_of)"
@@ -39,5 +41,9 @@ echo "[setup] creating/updating the environment in $venv (pinned: environment/re
   -r "$root/environment/requirements.txt" -c "$root/environment/lock.txt"
 "$venv/bin/python" -m pip install --quiet --disable-pip-version-check --no-deps \
   --no-build-isolation -e "$root"
+if [ "$with_ray" = 1 ]; then
+  "$venv/bin/python" -m pip install --quiet --disable-pip-version-check \
+    -r "$root/environment/requirements-ray.txt" -c "$root/environment/lock.txt"
+fi
 echo "$want" > "$venv/.mapexrl-stamp"
 echo "[setup] environment ready"
