@@ -7,8 +7,9 @@ skips every episode whose row exists, so an interrupted run (Ctrl-C, a killed wo
 machine) loses no finished episode. ``<out>/episodes.csv`` collects the rows.
 
 Parallelism goes through joblib: ``backend="loky"`` (default, local processes, ``n_jobs=-1`` =
-all cores) or ``backend="ray"`` to run the same jobs on a Ray cluster (``pip install ray``;
-connect with ``ray.init(address=...)`` or set ``RAY_ADDRESS`` first).
+all cores) or ``backend="ray"`` to run the same jobs on a Ray cluster (the optional extra,
+``environment/requirements-ray.txt``; connect with ``ray.init(address=...)`` or set
+``RAY_ADDRESS`` first, else joblib starts a local instance).
 """
 from __future__ import annotations
 
@@ -274,7 +275,8 @@ def evaluate(episodes: Iterable[Episode], spec: RunSpec, cfg: Config = Config(),
             try:
                 from ray.util.joblib import register_ray
             except ImportError:
-                raise RuntimeError("backend='ray' needs Ray: pip install 'ray[default]'") from None
+                raise ValueError("--backend ray needs Ray: MAPEXRL_WITH_RAY=1 environment/setup_env.sh "
+                                 "(or pip install -r environment/requirements-ray.txt)") from None
             register_ray()
         # Ray's joblib backend returns results only as a list: the bar then moves at the end
         # (finished episodes are still written by the workers as they finish)
