@@ -11,6 +11,7 @@ Every path of a committed weights file is built here, once; nothing here imports
 """
 from __future__ import annotations
 
+import ast
 import functools
 import hashlib
 import os
@@ -64,17 +65,48 @@ def content_sha(paths: Sequence[Path]) -> str:
     return hashlib.sha256("".join(parts).encode()).hexdigest()[:12]
 
 
+def _strip_docstrings(tree: ast.AST) -> ast.AST:
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if (isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
+                and body and isinstance(body[0], ast.Expr)
+                and isinstance(body[0].value, ast.Constant) and isinstance(body[0].value.value, str)):
+            node.body = body[1:] or [ast.Pass()]
+    return tree
+
+
+@functools.lru_cache(maxsize=512)
+def _code_sha(path: str, mtime_ns: int, size: int) -> str:
+    src = Path(path).read_bytes()
+    try:
+        tree = _strip_docstrings(ast.parse(src))
+    except SyntaxError:
+        return hashlib.sha256(src).hexdigest()[:16]
+    return hashlib.sha256(ast.dump(tree).encode()).hexdigest()[:16]
+
+
+def code_sha(path: str | os.PathLike) -> str:
+    """Hash of what a file does: for Python, its syntax tree without comments, docstrings or
+    layout (an edit of the documentation leaves it alone); other files, their bytes."""
+    p = Path(path)
+    st = p.stat()
+    if p.suffix == ".py":
+        return _code_sha(str(p), st.st_mtime_ns, st.st_size)
+    return _file_sha(str(p), st.st_mtime_ns, st.st_size)
+
+
 def library_sha() -> str:
-    """Short content hash of the library's sources and data (``mapexrl/**/*.py`` and
+    """Short hash of the library's code and data (``mapexrl/**/*.py`` by :func:`code_sha`, and
     ``mapexrl/data``): what an episode's result depends on besides its config and weights.
-    Unlike :func:`code_version` it does not change with a commit that leaves the library alone."""
+    Unlike :func:`code_version` it changes neither with a commit that leaves the library alone
+    nor with an edit of comments or docstrings."""
     root = REPO_ROOT / "mapexrl"
     files = sorted(p for p in root.rglob("*") if p.is_file() and "__pycache__" not in p.parts
                    and (p.suffix == ".py" or "data" in p.relative_to(root).parts[:1]))
     h = hashlib.sha256()
     for f in files:
         h.update(str(f.relative_to(root)).encode())
-        h.update(_file_sha(str(f), f.stat().st_mtime_ns, f.stat().st_size).encode())
+        h.update(code_sha(f).encode())
     return h.hexdigest()[:12]
 
 

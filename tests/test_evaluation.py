@@ -211,3 +211,12 @@ def test_episode_seeds_depend_on_map_and_start_only():
     assert full[("random", "gamma", 1)] == full[("nearest", "gamma", 1)]
     assert len(set(full.values())) == 5  # one seed per (map, start)
     assert evaluation.episode_seed(8, "gamma", 1) != full[("random", "gamma", 1)]
+
+
+def test_library_hash_ignores_documentation(tmp_path):
+    from mapexrl.artifacts import code_sha
+    a, b, c = (tmp_path / n for n in ("a.py", "b.py", "c.py"))
+    a.write_text('"""Doc."""\nimport os\n\n\ndef f(x):\n    """What f does."""\n    return x + 1  # one\n')
+    b.write_text('"""Another doc."""\nimport os\n\ndef f(x):\n    return x + 1\n')
+    c.write_text('"""Doc."""\nimport os\n\n\ndef f(x):\n    """What f does."""\n    return x + 2\n')
+    assert code_sha(a) == code_sha(b) != code_sha(c)
