@@ -26,6 +26,7 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 from scipy import stats
+from tqdm.auto import tqdm
 
 from ..config import NEVER, Config, EpisodeConfig
 from ..grid import OCCUPIED, UNKNOWN
@@ -40,10 +41,13 @@ LEVELS = (0.2, 0.4, 0.6, 0.8)
 
 
 def test_snapshots(maps_: Sequence[Map], starts: dict, n_starts: int = 3,
-                   planners=("nearest", "random"), levels=LEVELS) -> list[dict]:
-    """Observed maps at the coverage levels (see module docstring)."""
+                   planners=("nearest", "random"), levels=LEVELS, progress: bool = True) -> list[dict]:
+    """Observed maps at the coverage levels (see module docstring); ``progress``: a progress bar
+    over the episodes (one per map, start and planner)."""
     out = []
     cfg = Config(episode=EpisodeConfig(iou_stop=NEVER))
+    bar = tqdm(total=sum(min(n_starts, len(starts[m.map_id])) for m in maps_) * len(planners),
+               desc="test snapshots: episodes", disable=not progress, unit="episode")
     for m in maps_:
         sim = Simulator(m, ObservedOnlyPredictor(), cfg)
         for i, start in enumerate(np.asarray(starts[m.map_id])[:n_starts]):
@@ -58,6 +62,8 @@ def test_snapshots(maps_: Sequence[Map], starts: dict, n_starts: int = 3,
                                     "observed": s.observed.copy()})
 
                 run_episode(sim, RULES[planner](), start, seed=i, on_decision=hook)
+                bar.update()
+    bar.close()
     return out
 
 
@@ -82,13 +88,15 @@ def auroc(scores: np.ndarray, positive: np.ndarray) -> float:
     return float((ranks[pos].sum() - n1 * (n1 + 1) / 2) / (n1 * n0))
 
 
-def evaluate_quality(maps_: Sequence[Map], snapshots: list[dict], predictors: dict) -> pd.DataFrame:
-    """One row per (snapshot, method): IoU, and for predictors with variance the AUROC."""
+def evaluate_quality(maps_: Sequence[Map], snapshots: list[dict], predictors: dict,
+                     progress: bool = True) -> pd.DataFrame:
+    """One row per (snapshot, method): IoU, and for predictors with variance the AUROC;
+    ``progress``: a progress bar over the snapshots."""
     by_id = {m.map_id: m for m in maps_}
     metrics = {m.map_id: IoUMetric(m.ground_truth, m.valid_space) for m in maps_}
     oracle = {m.map_id: coarse_oracle(m) for m in maps_}
     rows = []
-    for snap in snapshots:
+    for snap in tqdm(snapshots, desc="test snapshots: scoring", disable=not progress, unit="snapshot"):
         m = by_id[snap["map"]]
         obs = snap["observed"]
         metric = metrics[m.map_id]
