@@ -14,7 +14,7 @@ from pathlib import Path
 import pandas as pd
 
 from .config import REPO_ROOT
-from .pipeline import STAGES, stage_outputs
+from .pipeline import STAGES, stage_outputs, stage_paths
 from .tables import df_to_markdown
 
 #: blocks filled from result files: marker name -> file (relative to the repository)
@@ -61,7 +61,7 @@ def training_time_s(stage) -> float | None:
     """
     if not stage.trains:
         return None
-    first = REPO_ROOT / stage_outputs(stage, "paper")[0]
+    first = REPO_ROOT / stage_outputs(stage, stage_paths("paper", kth=True))[0]  # the committed weights
     record = first if first.name == "manifest.json" else first.parent / "run.json"
     if not record.exists():
         return None

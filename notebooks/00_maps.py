@@ -24,8 +24,8 @@
 profile = "paper"  # quick: outputs get a _quick suffix
 data = None  # folder of maps in MapEx format (None: MAPEXRL_DATA, else the shared KTH folder)
 seed = 0  # seed of the generated plans of the gallery
-fig_dir = None  # folder for figures (None: the repository figures folder)
-results_dir = None  # folder for tables (None: the repository results folder)
+fig_dir = None  # folder for figures (None: the run's, mapexrl.pipeline.stage_paths: figures/ on the KTH maps)
+results_dir = None  # folder for tables (None: the run's, mapexrl.pipeline.stage_paths: results/ on the KTH maps)
 from_scratch = False  # nothing to retrain here
 
 # %%
@@ -34,11 +34,12 @@ from pathlib import Path
 from IPython.display import Image, Markdown, display
 
 from mapexrl import sources, viz
-from mapexrl.config import REPO_ROOT
+from mapexrl.pipeline import stage_paths
 
-fig_dir = Path(fig_dir or REPO_ROOT / "figures")
-sfx = "_quick" if profile == "quick" else ""  # quick-profile outputs stay apart
-results_dir = Path(results_dir or REPO_ROOT / "results")
+paths = stage_paths(profile, data)  # where this run writes (other maps than KTH: under work/generated/)
+fig_dir = Path(fig_dir or paths.figures)
+sfx = paths.suffix  # quick-profile outputs stay apart
+results_dir = Path(results_dir or paths.results)
 test = sources.maps_for("test", data)
 train = sources.maps_for("train", data)
 display(Markdown(f"**Maps from:** `{test.origin}` — {'KTH floor plans' if test.kth else '**generated floor plans (no KTH data found)**'}"))

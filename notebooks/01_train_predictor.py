@@ -23,10 +23,10 @@
 # Parameters (papermill)
 profile = "paper"  # quick or paper
 seed = 0  # seed of data generation and training
-out = None  # weights folder (None: weights/predictor for paper, work/quick/predictor for quick)
+out = None  # weights folder (None: the run's, mapexrl.pipeline.stage_paths: weights/predictor on the KTH maps, work/quick/predictor for quick)
 data = None  # folder of maps in MapEx format (None: MAPEXRL_DATA, else the shared KTH folder)
-fig_dir = None  # folder for figures (None: the repository figures folder)
-results_dir = None  # folder for tables (None: the repository results folder)
+fig_dir = None  # folder for figures (None: the run's: figures/ on the KTH maps)
+results_dir = None  # folder for tables (None: the run's: results/ on the KTH maps)
 from_scratch = False  # delete the weights folder first and retrain
 
 # %%
@@ -39,17 +39,16 @@ import pandas as pd
 from IPython.display import Image, Markdown, display
 
 from mapexrl import sources, starts
-from mapexrl.artifacts import PREDICTOR_WEIGHTS
-from mapexrl.config import REPO_ROOT
+from mapexrl.pipeline import stage_paths
 from mapexrl.prediction import figures, quality
 from mapexrl.prediction.ensemble import EnsemblePredictor, train_ensemble
 from mapexrl.tables import df_to_markdown
 
-quick = profile == "quick"
-sfx = "_quick" if quick else ""
-out = Path(out or (REPO_ROOT / "work" / "quick" / "predictor" if quick else PREDICTOR_WEIGHTS))
-fig_dir = Path(fig_dir or REPO_ROOT / "figures")
-results_dir = Path(results_dir or REPO_ROOT / "results") / "predictor"
+paths = stage_paths(profile, data)  # where this run writes (other maps than KTH: under work/generated/)
+quick, sfx = paths.quick, paths.suffix
+out = Path(out or paths.weights / "predictor")
+fig_dir = Path(fig_dir or paths.figures)
+results_dir = Path(results_dir or paths.results) / "predictor"
 results_dir.mkdir(parents=True, exist_ok=True)
 print("weights:", out)
 

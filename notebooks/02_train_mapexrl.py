@@ -24,9 +24,9 @@ profile = "paper"  # quick or paper
 seed = 0  # seed of SAC and of the environment
 budget = None  # B: steps per episode (None: the paper's 500)
 top_n = None  # N: frontier slots (None: the paper's 10)
-out = None  # run folder (None: weights/policies/<variant>, or work/quick/policies/<variant> for quick)
+out = None  # run folder (None: the run's, mapexrl.pipeline.stage_paths: weights/policies/<variant> on the KTH maps, work/quick/policies/<variant> for quick)
 data = None  # folder of maps in MapEx format (None: MAPEXRL_DATA, else the shared KTH folder)
-fig_dir = None  # folder for figures (None: the repository figures folder)
+fig_dir = None  # folder for figures (None: the run's: figures/ on the KTH maps)
 from_scratch = False  # delete the run folder first
 
 # %%
@@ -38,25 +38,26 @@ from pathlib import Path
 from IPython.display import Image, display
 
 from mapexrl import viz
-from mapexrl.artifacts import POLICY_ROOT
-from mapexrl.config import REPO_ROOT, configure
+from mapexrl.config import configure
+from mapexrl.pipeline import stage_paths
 from mapexrl.rl import logs, training
 
-quick = profile == "quick"
-out = Path(out or (REPO_ROOT / "work" / "quick" / "policies" / variant if quick else POLICY_ROOT / variant))
-fig_dir = Path(fig_dir or REPO_ROOT / "figures")
+paths = stage_paths(profile, data)  # where this run writes (other maps than KTH: under work/generated/)
+out = Path(out or paths.policies / variant)
+fig_dir = Path(fig_dir or paths.figures)
 if from_scratch and out.exists():
     shutil.rmtree(out)
 env_cfg = configure(budget=budget, top_n=top_n, data=data)
+cfg = training.PROFILES["sac"][profile]
+cfg = replace(cfg, seed=seed, predictor=paths.own_predictor(cfg.predictor))  # the run's ensemble
 t = time.perf_counter()
-training.train_sac(out, variant=variant, cfg=replace(training.PROFILES["sac"][profile], seed=seed),
-                   data_dir=data, env_cfg=env_cfg)
+training.train_sac(out, variant=variant, cfg=cfg, data_dir=data, env_cfg=env_cfg)
 print(f"this run: {time.perf_counter() - t:.1f} s; weights in {out}")
 
 # %%
 # every scalar SB3 logged, from the TensorBoard files of all invocations (a resumed run included)
 log = logs.training_log(out)
-path = viz.draw_training_log(log, fig_dir / f"training_{variant}{'_quick' if quick else ''}.png",
+path = viz.draw_training_log(log, fig_dir / f"training_{variant}{paths.suffix}.png",
                              f"SAC training, {variant}", "reward (paper form)")
 display(Image(filename=str(path)))
 rew = log[log.tag == "rollout/ep_rew_mean"]

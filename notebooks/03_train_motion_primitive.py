@@ -22,9 +22,9 @@
 profile = "paper"  # quick or paper
 seed = 0  # seed of PPO and of the environment
 budget = None  # B: steps per episode (None: the paper's 500)
-out = None  # run folder (None: weights/policies/motion_primitive, or under work/quick for quick)
+out = None  # run folder (None: the run's, mapexrl.pipeline.stage_paths: weights/policies/motion_primitive on the KTH maps, under work/quick for quick)
 data = None  # folder of maps in MapEx format (None: MAPEXRL_DATA, else the shared KTH folder)
-fig_dir = None  # folder for figures (None: the repository figures folder)
+fig_dir = None  # folder for figures (None: the run's: figures/ on the KTH maps)
 from_scratch = False  # delete the run folder first
 
 # %%
@@ -36,24 +36,25 @@ from pathlib import Path
 from IPython.display import Image, display
 
 from mapexrl import viz
-from mapexrl.artifacts import POLICY_ROOT
-from mapexrl.config import REPO_ROOT, configure
+from mapexrl.config import configure
+from mapexrl.pipeline import stage_paths
 from mapexrl.rl import logs, training
 
-quick = profile == "quick"
-out = Path(out or (REPO_ROOT / "work" / "quick" / "policies" / "motion_primitive" if quick else POLICY_ROOT / "motion_primitive"))
-fig_dir = Path(fig_dir or REPO_ROOT / "figures")
+paths = stage_paths(profile, data)  # where this run writes (other maps than KTH: under work/generated/)
+out = Path(out or paths.policies / "motion_primitive")
+fig_dir = Path(fig_dir or paths.figures)
 if from_scratch and out.exists():
     shutil.rmtree(out)
+cfg = training.PROFILES["ppo"][profile]
+cfg = replace(cfg, seed=seed, predictor=paths.own_predictor(cfg.predictor))  # the run's ensemble
 t = time.perf_counter()
-training.train_ppo(out, cfg=replace(training.PROFILES["ppo"][profile], seed=seed), data_dir=data,
-                   env_cfg=configure(budget=budget, data=data))
+training.train_ppo(out, cfg=cfg, data_dir=data, env_cfg=configure(budget=budget, data=data))
 print(f"this run: {time.perf_counter() - t:.1f} s; weights in {out}")
 
 # %%
 # every scalar SB3 logged, from the TensorBoard files of all invocations (a resumed run included)
 log = logs.training_log(out)
-path = viz.draw_training_log(log, fig_dir / f"training_motion_primitive{'_quick' if quick else ''}.png",
+path = viz.draw_training_log(log, fig_dir / f"training_motion_primitive{paths.suffix}.png",
                              "PPO training, motion primitives", "shaping reward (new cells - collisions)",
                              decisions=False)
 display(Image(filename=str(path)))

@@ -28,10 +28,10 @@ starts = None  # starts per map (None: 15, or 1 for the quick profile)
 seed = None  # seed of drawn starts and of the episodes (None: the protocol's)
 budget = None  # B: steps per episode (None: the paper's 500)
 top_n = None  # N: frontier slots (None: the paper's 10; the trained policies fix it)
-out = None  # episodes folder (None: results/evaluation/ensemble; work/quick/evaluation for quick)
+out = None  # episodes folder (None: the run's, mapexrl.pipeline.stage_paths: results/evaluation/ensemble on the KTH maps; work/quick/evaluation for quick)
 jobs = -1  # worker processes (-1: all cores)
-fig_dir = None  # folder for figures (None: the repository figures folder)
-results_dir = None  # folder for tables (None: the repository results folder)
+fig_dir = None  # folder for figures (None: the run's: figures/ on the KTH maps)
+results_dir = None  # folder for tables (None: the run's: results/ on the KTH maps)
 reevaluate = False  # delete the finished episodes first and run them all again
 fig6_start = 0  # start index on Map 2 for the trajectory figure
 from_scratch = False  # as reevaluate
@@ -44,21 +44,21 @@ import numpy as np
 from IPython.display import Image, Markdown, display
 
 from mapexrl import evaluation, tables, viz
-from mapexrl.config import REPO_ROOT, configure
+from mapexrl.config import configure
 from mapexrl.pipeline import profile_setup
 from mapexrl.sources import maps_for
 
-setup = profile_setup(profile, methods)
-sfx = setup.sfx
-fig_dir = Path(fig_dir or REPO_ROOT / "figures")
-results_dir = Path(results_dir or REPO_ROOT / "results")
-out = Path(out or (REPO_ROOT / "work" / "quick" / "evaluation" if setup.quick else results_dir / "evaluation" / "ensemble"))
+setup = profile_setup(profile, methods, data)  # where this run writes (other maps than KTH: under work/generated/)
+paths, sfx = setup.paths, setup.sfx
+fig_dir = Path(fig_dir or paths.figures)
+results_dir = Path(results_dir or paths.results)
+out = Path(out or paths.episodes)
 table_dir = results_dir / f"table2{sfx}"
 cfg = configure(starts=starts or (1 if setup.quick else None), seed=seed, budget=budget, top_n=top_n, data=data)
 test = maps_for("test", data)
 names = tables.method_names()
 display(Markdown(f"**Maps:** {'KTH floor plans' if test.kth else '**GENERATED floor plans (no KTH data found): not comparable to the paper**'}; "
-                 f"{cfg.evaluation.starts} starts per map; predictor `{setup.pred_label}`; episodes in `{out.relative_to(REPO_ROOT) if out.is_relative_to(REPO_ROOT) else out}`"))
+                 f"{cfg.evaluation.starts} starts per map; predictor `{setup.pred_label}`; episodes in `{paths.rel(out)}`"))
 
 # %% [markdown]
 # ## Run the episodes
@@ -86,7 +86,7 @@ rows = table["rows"]  # in Table II order
 evaluation.log_invocation(
     table_dir / "command.txt",
     f"notebooks/04_evaluate.ipynb via papermill (./reproduce.sh, profile {profile}); executed copy in "
-    f"results/notebooks/04_evaluate{sfx}.ipynb; episodes in {out.relative_to(REPO_ROOT) if out.is_relative_to(REPO_ROOT) else out} "
+    f"{paths.rel(paths.executed('04_evaluate'))}; episodes in {paths.rel(out)} "
     f"(config.json there), predictor {setup.pred_label}, policies {setup.policy_dir or 'weights/policies'}",
     n_run, len(rows), wall)
 display(Markdown(table["md"].read_text()))

@@ -24,8 +24,8 @@
 profile = "paper"  # quick or paper
 seed = 0  # unused: the study starts are fixed (mapexrl/data/user_study_starts_v1.json)
 data_dir = None  # folder of maps in MapEx format (None: MAPEXRL_DATA, else the shared KTH folder)
-fig_dir = None  # folder for figures (None: the repository figures folder; a temporary one when playing)
-results_dir = None  # folder for tables (None: the repository results folder)
+fig_dir = None  # folder for figures (None: the run's, mapexrl.pipeline.stage_paths: figures/ on the KTH maps; a temporary one when playing)
+results_dir = None  # folder for tables (None: the run's: results/ on the KTH maps)
 sessions_dir = None  # saved human sessions (None: results/user_study/sessions, ignored by git)
 methods = "mapex,mapexrl"
 starts_per_set = None  # None: 5 (paper) or 1 (quick)
@@ -50,17 +50,16 @@ import pandas as pd
 from IPython.display import Image, Markdown, display
 
 from mapexrl import evaluation, tables, user_study as us, viz
-from mapexrl.config import REPO_ROOT
 from mapexrl.pipeline import profile_setup
 from mapexrl.registry import make_predictor
 from mapexrl.sources import maps_for
 
-setup = profile_setup(profile, methods)
-quick, sfx, predictor, policy_dir = setup.quick, setup.sfx, setup.predictor, setup.policy_dir
+setup = profile_setup(profile, methods, data_dir)  # where this run writes (other maps than KTH: under work/generated/)
+quick, sfx, predictor, policy_dir, paths = setup.quick, setup.sfx, setup.predictor, setup.policy_dir, setup.paths
 methods, pred_label = list(setup.methods), setup.pred_label
 # playing writes no committed file: figures go to a temporary folder, tables are not rewritten
-fig_dir = Path(fig_dir or (tempfile.mkdtemp(prefix="mapexrl_05_") if interactive else REPO_ROOT / "figures"))
-results_dir = Path(results_dir or REPO_ROOT / "results")
+fig_dir = Path(fig_dir or (tempfile.mkdtemp(prefix="mapexrl_05_") if interactive else paths.figures))
+results_dir = Path(results_dir or paths.results)
 out_dir = results_dir / f"user_study{sfx}"
 sessions_dir = Path(sessions_dir or us.SESSIONS_DIR)
 n = starts_per_set or (1 if quick else us.GROUPS)
@@ -121,9 +120,9 @@ if not interactive:
     (out_dir / "table1.md").write_text(head + md)
     (out_dir / "command.txt").write_text(
         f"notebooks/05_user_study.ipynb via papermill (./reproduce.sh, profile {profile}); executed copy in "
-        f"results/notebooks/05_user_study{sfx}.ipynb\nstarts: mapexrl/data/user_study_starts_v{us.STARTS_VERSION}.json ({n} per set)\n"
+        f"{paths.rel(paths.executed('05_user_study'))}\nstarts: mapexrl/data/user_study_starts_v{us.STARTS_VERSION}.json ({n} per set)\n"
         f"predictor {pred_label}, policies {policy_dir or 'weights/policies'}\nhuman sessions: "
-        f"{sessions_dir.relative_to(REPO_ROOT) if sessions_dir.is_relative_to(REPO_ROOT) else sessions_dir}\n"
+        f"{paths.rel(sessions_dir)}\n"
         f"wall time of the study episodes: {wall:.1f} s\ncode version: {evaluation.code_version()}\n")
 display(Markdown(head + md))
 

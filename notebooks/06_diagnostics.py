@@ -32,8 +32,8 @@ starts = None  # starts per training map (None: 3, or 1 for the quick profile)
 jobs = -1  # worker processes (-1: all cores)
 train_variants = False  # train the AUROC variant ensembles that are missing (about 12 min each)
 variants_dir = None  # where they are kept (None: work/auroc)
-fig_dir = None  # folder for figures (None: the repository figures folder)
-results_dir = None  # folder for tables (None: the repository results folder)
+fig_dir = None  # folder for figures (None: the run's, mapexrl.pipeline.stage_paths: figures/ on the KTH maps)
+results_dir = None  # folder for tables (None: the run's: results/ on the KTH maps)
 rerun_training_maps = False  # run the training-map rows again (into results/diagnostics/train_maps)
 from_scratch = False  # as rerun_training_maps, from no finished episode
 
@@ -47,9 +47,10 @@ import torch
 from IPython.display import Image, Markdown, display
 
 from mapexrl import evaluation, registry, tables
-from mapexrl.artifacts import POLICY_ROOT, policy_path
+from mapexrl.artifacts import policy_path
 from mapexrl.config import REPO_ROOT, configure
 from mapexrl.diagnostics import pairs, policies, predictor
+from mapexrl.pipeline import profile_setup
 from mapexrl.prediction import quality
 from mapexrl.rl.checkpoints import load_policy
 from mapexrl.sources import maps_for
@@ -57,18 +58,18 @@ from mapexrl.starts import load_eval_starts
 from mapexrl.tables import df_to_markdown
 
 torch.set_num_threads(2)
-quick = profile == "quick"
-sfx = "_quick" if quick else ""
-fig_dir = Path(fig_dir or REPO_ROOT / "figures")
-results_dir = Path(results_dir or REPO_ROOT / "results")
+setup = profile_setup(profile, "", data)  # where this run writes (other maps than KTH: under work/generated/)
+paths, quick, sfx = setup.paths, setup.quick, setup.sfx
+fig_dir = Path(fig_dir or paths.figures)
+results_dir = Path(results_dir or paths.results)
 diag, pred_dir = results_dir / f"diagnostics{sfx}", results_dir / f"predictor{sfx}"
 diag.mkdir(parents=True, exist_ok=True)
 pred_dir.mkdir(parents=True, exist_ok=True)
 variants_dir = Path(variants_dir or REPO_ROOT / "work" / "auroc")
 test, train = maps_for("test", data), maps_for("train", data)
 test_maps, train_maps = (test.maps[:2], train.maps[:3]) if quick else (test.maps, train.maps)
-eval_dir = REPO_ROOT / "work" / "quick" / "evaluation" if quick else results_dir / "evaluation" / "ensemble"
-predictor_name = f"ensemble:{REPO_ROOT / 'work' / 'quick' / 'predictor'}" if quick else "ensemble"
+eval_dir = paths.episodes  # Table II's episodes (notebook 04)
+predictor_name = setup.predictor
 ensemble = registry.ensemble(predictor_name.partition(":")[2] or None)
 note = tables.write_report
 
@@ -84,7 +85,7 @@ if rerun_training_maps or from_scratch or quick or not (train_dir / "episodes.cs
     cfg = configure(starts=starts or (1 if quick else 3), data=data)
     methods = ["mapex", "mapexrl", "random", "utility_greedy", "prediction_greedy", "random_utility_top_n"]
     train_rows, wall = evaluation.run_protocol(methods, train_maps, train_dir, predictor_name, cfg, kth=train.kth,
-                                               policy_dir=REPO_ROOT / "work" / "quick" / "policies" if quick else None,
+                                               policy_dir=setup.policy_dir,
                                                n_jobs=jobs, replace=True)
     evaluation.log_invocation(train_dir / "command.txt", f"notebooks/06_diagnostics.ipynb (stage 06): evaluation.run_protocol({methods}, "
                               f"training maps, {cfg.evaluation.starts} starts, predictor {predictor_name})",
@@ -107,7 +108,7 @@ table.round(1)
 # ## What the trained MapExRL policy sees, and its training scalars
 
 # %%
-policy_dir = REPO_ROOT / "work" / "quick" / "policies" if quick else POLICY_ROOT
+policy_dir = paths.policies
 stats = policies.observation_stats(load_policy(policy_path("mapexrl", policy_dir), "sac"), train_maps, predictor_name,
                                    decisions=30 if quick else 300)
 stats.update(policies.training_scalars(policy_dir / "mapexrl"))

@@ -47,6 +47,18 @@ def rng():
     return np.random.default_rng(12345)
 
 
+@pytest.fixture
+def kth_dir(tmp_path):
+    """A data folder that names every KTH map of the split (empty map files): what
+    :func:`mapexrl.pipeline.stage_paths` takes for the KTH data, without the real maps."""
+    root = tmp_path / "kth_names"
+    for map_id in maps.split_ids("all"):
+        (root / map_id).mkdir(parents=True)
+        for f in maps.REQUIRED_FILES:
+            (root / map_id / f).touch()
+    return root
+
+
 @pytest.fixture(scope="session")
 def small_map():
     """A small generated floor plan (13 x 40 m), no KTH data needed."""

@@ -28,7 +28,7 @@ def tiny_stage(tmp_path, monkeypatch):
 
 def test_stage_runs_then_skips_then_reruns(tiny_stage, tmp_path, monkeypatch):
     monkeypatch.setattr(pipeline, "stage_outputs",
-                        lambda st, profile: [o.format(profile=profile) for o in st.outputs])
+                        lambda st, paths: [o.format(profile=paths.profile) for o in st.outputs])
     out = tmp_path / "out_paper.txt"
     assert pipeline.run(stages=(tiny_stage,), out_dir=tmp_path / "runs") == 0
     first = out.read_text()
@@ -44,7 +44,7 @@ def test_stage_runs_then_skips_then_reruns(tiny_stage, tmp_path, monkeypatch):
 
 
 def test_failing_stage_reports_and_stops(tiny_stage, tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(pipeline, "stage_outputs", lambda st, profile: ["never_written.txt"])
+    monkeypatch.setattr(pipeline, "stage_outputs", lambda st, paths: ["never_written.txt"])
     assert pipeline.run(stages=(tiny_stage,), out_dir=tmp_path / "runs") == 1
     assert "FAILED" in capsys.readouterr().err
 
@@ -80,7 +80,7 @@ def test_notebooks_match_their_sources():
 def test_no_train_skips_a_training_stage_without_weights(tiny_stage, tmp_path, monkeypatch, capsys):
     from dataclasses import replace
     monkeypatch.setattr(pipeline, "stage_outputs",
-                        lambda st, profile: [o.format(profile=profile) for o in st.outputs])
+                        lambda st, paths: [o.format(profile=paths.profile) for o in st.outputs])
     trainer = replace(tiny_stage, trains=True)
     assert pipeline.run(stages=(trainer,), out_dir=tmp_path / "runs", no_train=True) == 0
     assert "skipped (--no-train)" in capsys.readouterr().out
@@ -92,7 +92,7 @@ def test_no_train_skips_a_training_stage_without_weights(tiny_stage, tmp_path, m
 def test_only_and_reevaluate(tiny_stage, tmp_path, monkeypatch, capsys):
     from dataclasses import replace
     monkeypatch.setattr(pipeline, "stage_outputs",
-                        lambda st, profile: [o.format(profile=profile) for o in st.outputs])
+                        lambda st, paths: [o.format(profile=paths.profile) for o in st.outputs])
     assert pipeline.run(stages=(tiny_stage,), out_dir=tmp_path / "runs", only=("nope",)) == 2
     assert pipeline.run(stages=(tiny_stage,), out_dir=tmp_path / "runs", only=("ti",)) == 0
     first = (tmp_path / "out_paper.txt").read_text()
@@ -110,15 +110,49 @@ def test_only_and_reevaluate(tiny_stage, tmp_path, monkeypatch, capsys):
     assert timings["tiny"]["reevaluate"] is True and timings["tiny"]["seconds"] > 0
 
 
-def test_profile_setup_leaves_out_untrained_methods(capsys):
-    quick = pipeline.profile_setup("quick", "mapex, no_such_weights_needed")
+def test_profile_setup_leaves_out_untrained_methods(capsys, kth_dir):
+    quick = pipeline.profile_setup("quick", "mapex, no_such_weights_needed", kth_dir)
     assert quick.sfx == "_quick" and quick.predictor.startswith("ensemble:")
     assert quick.policy_dir.endswith("work/quick/policies")
-    paper = pipeline.profile_setup("paper", "mapex")
+    paper = pipeline.profile_setup("paper", "mapex", kth_dir)
     assert paper.predictor == "ensemble" and paper.policy_dir is None and paper.sfx == ""
     assert paper.methods == ("mapex",) and paper.untrained == {}
     from mapexrl.registry import missing_policy
     if missing_policy("no_pred"):
-        s = pipeline.profile_setup("paper", "mapex,no_pred")
+        s = pipeline.profile_setup("paper", "mapex,no_pred", kth_dir)
         assert s.methods == ("mapex",) and "no_pred" in s.untrained
         assert "no_pred is left out" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("profile", ["paper", "quick"])
+def test_a_run_on_other_maps_writes_only_under_work(tiny_stage, tmp_path, monkeypatch, capfd, profile):
+    """No KTH maps: the stage's outputs, stamp, executed notebook and timings all go under
+    work/generated/ (the notebook writes where stage_paths says); nothing under results/, figures/
+    or weights/. The kernel talks IPC: ipykernel's TCP warning is not printed."""
+    from dataclasses import replace
+    empty = tmp_path / "no_maps"
+    empty.mkdir()
+    paths = pipeline.stage_paths(profile, empty)
+    assert not paths.kth
+    stage = replace(tiny_stage, outputs=("{results}/table{suffix}.md", "{figures}/fig{suffix}.png"))
+    targets = [str(tmp_path / o) for o in pipeline.stage_outputs(stage, paths)]
+    nb = nbformat.read(tmp_path / "nb.ipynb", as_version=4)
+    nb.cells[1].source = ("import pathlib\n"
+                          f"for p in {targets!r}:\n"
+                          "    pathlib.Path(p).parent.mkdir(parents=True, exist_ok=True)\n"
+                          "    pathlib.Path(p).write_text(profile)")
+    nbformat.write(nb, tmp_path / "nb.ipynb")
+    assert pipeline.run(profile, data_dir=str(empty), stages=(stage,)) == 0
+    for top in ("results", "figures", "weights"):
+        assert not (tmp_path / top).exists(), top
+    root = tmp_path / "work" / "generated" / ("quick" if profile == "quick" else "")
+    sfx = paths.suffix
+    assert all(Path(t).exists() for t in targets) and all(t.startswith(str(root)) for t in targets)
+    for f in (f"tiny{sfx}.stamp", f"tiny{sfx}.ipynb", f"timings{sfx}.json"):
+        assert (root / "notebooks" / f).exists(), f
+    out, err = capfd.readouterr()
+    assert f"work/generated/{'quick/' if profile == 'quick' else ''}results/table2{sfx}/table2.md" in out
+    assert "ran:      tiny" in out
+    assert pipeline.TCP_WARNING not in out + err
+    assert pipeline.run(profile, data_dir=str(empty), stages=(stage,)) == 0
+    assert "tiny (up to date)" in capfd.readouterr().out

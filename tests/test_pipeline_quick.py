@@ -18,15 +18,16 @@ def test_quick_pipeline_from_scratch_then_skips():
     res = subprocess.run(cmd + ["--from-scratch"], cwd=REPO_ROOT, capture_output=True, text=True,
                          timeout=None)  # no wall-clock limit: a busy machine must not fail it
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    paths = pipeline.stage_paths("quick")  # KTH maps: results/*_quick; else work/generated/quick
     for stage in pipeline.STAGES:
-        for out in pipeline.stage_outputs(stage, "quick"):
+        for out in pipeline.stage_outputs(stage, paths):
             assert (REPO_ROOT / out).exists(), f"{stage.name} did not write {out}"
         assert f"[{stage.name}] done in" in res.stdout
-    t2 = pd.read_csv(REPO_ROOT / "results" / "table2_quick" / "table2.csv")
+    t2 = pd.read_csv(paths.results / "table2_quick" / "table2.csv")
     assert set(t2["method"]) == {"mapexrl", "mapex", "no_pred", "random", "nearest",
                                  "motion_primitive", "utility_greedy", "prediction_greedy",
                                  "random_utility_top_n"}
-    t1 = (REPO_ROOT / "results" / "user_study_quick" / "table1.md").read_text()
+    t1 = (paths.results / "user_study_quick" / "table1.md").read_text()
     assert "Human R1 *(quoted)*" in t1 and "MapExRL R3 |" in t1
     again = subprocess.run(cmd, cwd=REPO_ROOT, capture_output=True, text=True)
     assert again.returncode == 0

@@ -187,7 +187,7 @@ def test_play_the_study_in_a_real_browser(lab):
     sync_api = pytest.importorskip("playwright.sync_api",
                                    reason="Playwright missing: run environment/setup_env.sh")
     from mapexrl import user_study as us
-    from mapexrl.pipeline import profile_setup
+    from mapexrl.pipeline import stage_paths
     from mapexrl.sources import maps_for
 
     SHOTS.mkdir(parents=True, exist_ok=True)
@@ -282,7 +282,7 @@ def test_play_the_study_in_a_real_browser(lab):
     assert rec["predictor"] == "ensemble" and rec["participant"] == "browser-test"
     assert len(rec["choices"]) == len(clicks)
     smaps = us.study_maps(maps_for("test").maps)
-    filt = us.table1_filter(smaps, predictor=profile_setup("paper").pred_label)
+    filt = us.table1_filter(smaps, predictor=stage_paths("paper", kth=True).predictor)
     rows = us.load_sessions(lab["dir"] / "sessions", table1=filt)
     assert list(rows["row"]) == ["Human (ours) R1"] and list(rows["map"]) == ["Map 1"]
     assert _tracked_changes() == committed, "playing changed committed files"

@@ -147,18 +147,18 @@ def test_predictor_name_is_recorded_from_the_predictor():
 def test_readme_snippet_sessions_are_counted_with_the_paper_predictor(tmp_path):
     """The README snippet passes no predictor name: the ensemble names itself as the paper
     profile's Table I expects; an ensemble of another folder is named after that folder."""
-    from mapexrl.pipeline import profile_setup
+    from mapexrl.pipeline import stage_paths
     from mapexrl.prediction.ensemble import DEFAULT_WEIGHTS
     from mapexrl.registry import ensemble, make_predictor
     m, start = corridor_map()
-    assert make_predictor("ensemble", m).name == profile_setup("paper").pred_label == "ensemble"
+    assert make_predictor("ensemble", m).name == stage_paths("paper", kth=True).predictor == "ensemble"
     import shutil
     other = shutil.copytree(DEFAULT_WEIGHTS, tmp_path / "other_weights")
     assert ensemble(other).name == f"ensemble:{other.resolve()}"
     rec = {"done": True, "stopped": False, "end_reason": "budget", "round": 1, "map": m.map_id,
            "map_label": "Map 1", "start": list(start), "budget": 500,
            "predictor": make_predictor("ensemble", m).name}
-    filt = us.Table1Filter({m.map_id: "Map 1"}, profile_setup("paper").pred_label,
+    filt = us.Table1Filter({m.map_id: "Map 1"}, stage_paths("paper", kth=True).predictor,
                            {"rounds_1_2": {m.map_id: [list(start)]}, "round_3": {}}, 500)
     assert filt.why_not(rec) is None
     assert "another predictor" in filt.why_not({**rec, "predictor": "EnsemblePredictor"})
