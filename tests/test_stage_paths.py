@@ -65,7 +65,9 @@ def test_kth_paths_are_the_committed_ones(kth_dir):
          REPO_ROOT / "results" / "notebooks", "_quick")
     assert quick.episodes == REPO_ROOT / "work" / "quick" / "evaluation"
     # the committed stamps are those the pipeline reads
-    committed = sorted((REPO_ROOT / "results" / "notebooks").glob("*.stamp"))
+    # (quick-profile stamps of a local run sit beside them, ignored by git)
+    committed = sorted(p for p in (REPO_ROOT / "results" / "notebooks").glob("*.stamp")
+                       if not p.name.endswith("_quick.stamp"))
     assert committed
     stamps = {paper.stamp(st.name) for st in pipeline.STAGES}
     assert set(committed) <= stamps
