@@ -19,6 +19,8 @@ KTH results.
 from __future__ import annotations
 
 import argparse
+import ast
+import functools
 import hashlib
 import json
 import os
@@ -30,6 +32,7 @@ from pathlib import Path
 
 from traitlets.config import Config as TraitletsConfig
 
+from .artifacts import code_sha
 from .config import REPO_ROOT, resolve_data_dir
 from .maps import available_maps, split_ids
 from .registry import missing_policy
@@ -265,6 +268,8 @@ def stage_inputs(stage: Stage, paths: StagePaths | str, data=None) -> list[str]:
 
 
 def _hash_paths(paths: list[Path]) -> str:
+    """Content hash of files and folders (Python files by :func:`mapexrl.artifacts.code_sha`, so
+    that comments and docstrings do not count; others by their bytes)."""
     h = hashlib.sha256()
     for p in paths:
         files = sorted(q for q in p.rglob("*") if q.is_file()) if p.is_dir() else [p]
@@ -272,16 +277,70 @@ def _hash_paths(paths: list[Path]) -> str:
             if f.suffix in (".pyc",) or "__pycache__" in f.parts:
                 continue
             h.update(str(f.relative_to(REPO_ROOT) if f.is_relative_to(REPO_ROOT) else f).encode())
-            h.update(f.read_bytes() if f.exists() else b"<missing>")
+            h.update(code_sha(f).encode() if f.exists() else b"<missing>")
     return h.hexdigest()
 
 
-def stage_stamp(stage: Stage, params: dict, paths: StagePaths | None = None) -> str:
-    paths = paths or stage_paths(params.get("profile", "paper"), params.get("data_dir"))
-    paths_in = [REPO_ROOT / stage.notebook, REPO_ROOT / "mapexrl"] + \
+def _notebook_source(stage: Stage) -> Path:
+    """The stage's notebook as Python: its jupytext pair (``.py``), whose markdown cells are
+    comments, so that only code counts."""
+    nb = REPO_ROOT / stage.notebook
+    return nb.with_suffix(".py") if nb.with_suffix(".py").exists() else nb
+
+
+@functools.lru_cache(maxsize=1)
+def _import_graph():
+    import grimp  # import-linter's graph builder: only to compute stamps
+    return grimp.build_graph("mapexrl", cache_dir=None)
+
+
+def imported_modules(source: Path) -> set[str]:
+    """The ``mapexrl`` modules a file imports, and every ``mapexrl`` module those import in turn
+    (at module level or in a function: :mod:`grimp`'s import graph of the package), with the
+    packages that hold them (their ``__init__`` runs first)."""
+    graph = _import_graph()
+    text = source.read_text()
+    if source.suffix == ".ipynb":   # a notebook without its jupytext pair: its code cells
+        cells = json.loads(text).get("cells", [])
+        text = "\n".join("".join(c["source"]) for c in cells if c.get("cell_type") == "code")
+        text = "\n".join(line for line in text.splitlines() if not line.lstrip().startswith(("%", "!")))
+    named = set()
+    for node in ast.walk(ast.parse(text)):
+        if isinstance(node, ast.Import):
+            named |= {a.name for a in node.names if a.name.split(".")[0] == "mapexrl"}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "mapexrl":
+            named.add(node.module)
+            named |= {f"{node.module}.{a.name}" for a in node.names}
+    named = {m for m in named if m in graph.modules}
+    out = set(named) | {"mapexrl"}
+    for m in named:
+        out |= graph.find_upstream_modules(m)
+    out |= {".".join(m.split(".")[:i]) for m in set(out) for i in range(1, m.count(".") + 1)}
+    return out
+
+
+def _module_file(module: str) -> Path:
+    rel = Path(*module.split("."))
+    f = REPO_ROOT / rel.with_suffix(".py")
+    return f if f.exists() else REPO_ROOT / rel / "__init__.py"
+
+
+def stage_reads(stage: Stage, paths: StagePaths) -> list[Path]:
+    """What a stage's stamp hashes: its notebook, the library modules it imports (transitively),
+    the library's data files and the stage's extra inputs that exist."""
+    nb = _notebook_source(stage)
+    modules = sorted(_module_file(m) for m in imported_modules(nb))
+    return [nb, *modules, REPO_ROOT / "mapexrl" / "data"] + \
         [REPO_ROOT / p for p in stage_inputs(stage, paths) if (REPO_ROOT / p).exists()]
+
+
+def stage_stamp(stage: Stage, params: dict, paths: StagePaths | None = None) -> str:
+    """The stage's stamp: a hash of what it reads (:func:`stage_reads`) and of its parameters.
+    A stage whose stamp file holds this value and whose outputs exist is up to date."""
+    paths = paths or stage_paths(params.get("profile", "paper"), params.get("data_dir"))
     params = {**params, **dict(stage.params)}
-    return hashlib.sha256((_hash_paths(paths_in) + json.dumps(params, sort_keys=True)).encode()).hexdigest()
+    return hashlib.sha256((_hash_paths(stage_reads(stage, paths))
+                           + json.dumps(params, sort_keys=True)).encode()).hexdigest()
 
 
 def _tree_bytes(roots=OUTPUT_ROOTS) -> int:

@@ -22,7 +22,7 @@
 # * the ensemble's errors and its uncertainty (`auroc_error_profile.md`, `auroc_scores.md`, `auroc_variants.md`), and on its training maps against the test maps (`predictor_train_vs_test`);
 # * with `train_variants=True`, the differently trained ensembles of `auroc_train_variants.md` (about 1 h on 2 cores; they are not committed, so by default the committed report stays).
 #
-# Inputs it does not rerun: the training-map episodes (`train_maps`, `train_maps_no_pred`, `slot_rules_train`) and the checkpoint episodes (`train_maps_ckpt*`, `test_maps_ckpt8000`; the checkpoints are not committed), each made by the command in its folder's `command.txt`; with `rerun_training_maps=True` the training-map rows of MapEx, MapExRL, Random and the rules are run again into `train_maps` (about 5 min on 2 idle cores).
+# Inputs it does not rerun: the training-map episodes (`train_maps`, `train_maps_no_pred`, `slot_rules_train`) and the checkpoint episodes (`train_maps_ckpt*`, `test_maps_ckpt8000`; the checkpoints are not committed), each made by the command in its folder's `command.txt`; the training-map rows of MapEx, MapExRL, Random and the rules (`train_maps`) are run through the evaluation runner, which reuses finished episodes of the same run and runs again those of another (weights, config, library); `rerun_training_maps=True` deletes them first (about 5 min on 2 idle cores).
 
 # %% tags=["parameters"]
 # Parameters (papermill)
@@ -34,7 +34,7 @@ train_variants = False  # train the AUROC variant ensembles that are missing (ab
 variants_dir = None  # where they are kept (None: work/auroc)
 fig_dir = None  # folder for figures (None: the run's, mapexrl.pipeline.stage_paths: figures/ on the KTH maps)
 results_dir = None  # folder for tables (None: the run's: results/ on the KTH maps)
-rerun_training_maps = False  # run the training-map rows again (into results/diagnostics/train_maps)
+rerun_training_maps = False  # delete the training-map rows first and run them all again
 from_scratch = False  # as rerun_training_maps, from no finished episode
 
 # %%
@@ -79,17 +79,16 @@ note = tables.write_report
 
 # %%
 train_dir = diag / "train_maps"
-if from_scratch and train_dir.exists():
+if (from_scratch or rerun_training_maps) and train_dir.exists():
     shutil.rmtree(train_dir)
-if rerun_training_maps or from_scratch or quick or not (train_dir / "episodes.csv").exists():
-    cfg = configure(starts=starts or (1 if quick else 3), data=data)
-    methods = ["mapex", "mapexrl", "random", "utility_greedy", "prediction_greedy", "random_utility_top_n"]
-    train_rows, wall = evaluation.run_protocol(methods, train_maps, train_dir, predictor_name, cfg, kth=train.kth,
-                                               policy_dir=setup.policy_dir,
-                                               n_jobs=jobs, replace=True)
-    evaluation.log_invocation(train_dir / "command.txt", f"notebooks/06_diagnostics.ipynb (stage 06): evaluation.run_protocol({methods}, "
-                              f"training maps, {cfg.evaluation.starts} starts, predictor {predictor_name})",
-                              train_rows.attrs["n_run"], len(train_rows), wall)
+# finished episodes of the same run are reused, those of another run (weights, config, library) run again
+cfg = configure(starts=starts or (1 if quick else 3), data=data)
+methods = ["mapex", "mapexrl", "random", "utility_greedy", "prediction_greedy", "random_utility_top_n"]
+train_rows, wall = evaluation.run_protocol(methods, train_maps, train_dir, predictor_name, cfg, kth=train.kth,
+                                           policy_dir=setup.policy_dir, n_jobs=jobs, replace=True)
+evaluation.log_invocation(train_dir / "command.txt", f"notebooks/06_diagnostics.ipynb (stage 06): evaluation.run_protocol({methods}, "
+                          f"training maps, {cfg.evaluation.starts} starts, predictor {predictor_name})",
+                          train_rows.attrs["n_run"], len(train_rows), wall)
 ckpts = {diag / f"{where}_ckpt{c}": f"ckpt{c}" for where, c in (("train_maps", 5500), ("train_maps", 8000), ("test_maps", 8000))}
 train_sources = [train_dir, diag / "train_maps_no_pred", *list(ckpts)[:2]]
 if "utility_greedy" not in set(pairs.load_episodes([train_dir]).get("method", [])):

@@ -29,15 +29,23 @@ def tiny_stage(tmp_path, monkeypatch):
 def test_stage_runs_then_skips_then_reruns(tiny_stage, tmp_path, monkeypatch):
     monkeypatch.setattr(pipeline, "stage_outputs",
                         lambda st, paths: [o.format(profile=paths.profile) for o in st.outputs])
+    # the tiny notebook "imports" mapexrl.x of its temporary repository
+    monkeypatch.setattr(pipeline, "imported_modules", lambda source: {"mapexrl", "mapexrl.x"})
     out = tmp_path / "out_paper.txt"
     assert pipeline.run(stages=(tiny_stage,), out_dir=tmp_path / "runs") == 0
     first = out.read_text()
     assert pipeline.run(stages=(tiny_stage,), out_dir=tmp_path / "runs") == 0
     assert out.read_text() == first  # unchanged inputs: skipped
-    (tmp_path / "mapexrl" / "x.py").write_text("changed = True\n")
+    (tmp_path / "mapexrl" / "unread.py").write_text("changed = True\n")
+    assert pipeline.run(stages=(tiny_stage,), out_dir=tmp_path / "runs") == 0
+    assert out.read_text() == first  # a module the stage does not import: skipped
+    (tmp_path / "mapexrl" / "x.py").write_text('"""Docstring."""\nchanged = True\n')
     assert pipeline.run(stages=(tiny_stage,), out_dir=tmp_path / "runs") == 0
     second = out.read_text()
-    assert second != first  # the library changed: rerun
+    assert second != first  # a module the stage imports changed: rerun
+    (tmp_path / "mapexrl" / "x.py").write_text('"""Another docstring."""\nchanged = True  # note\n')
+    assert pipeline.run(stages=(tiny_stage,), out_dir=tmp_path / "runs") == 0
+    assert out.read_text() == second  # only its documentation changed: skipped
     assert pipeline.run(stages=(tiny_stage,), from_scratch=True, out_dir=tmp_path / "runs") == 0
     assert out.read_text() != second  # --from-scratch: rerun
     assert (tmp_path / "runs" / "tiny.ipynb").exists()
