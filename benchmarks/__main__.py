@@ -24,7 +24,11 @@ SUITES = {"core": core.run, "simulator": simulator.run, "evaluation": evaluation
           "predictor": predictor.run, "predictor_held_out": predictor.run_held_out,
           "predictor_ffc": predictor_ffc.run,
           "policies": policies.run, "recorded": recorded.run,
-          "planning_value": planning_value.run, "planning_value_held_out": planning_value.run_held_out}
+          "planning_value": planning_value.run, "planning_value_held_out": planning_value.run_held_out,
+          "predictor_ffc_quality": predictor_ffc.run_quality,
+          "predictor_ffc_held_out": predictor_ffc.run_held_out,
+          "planning_value_ffc": planning_value.run_ffc,
+          "planning_value_ffc_held_out": planning_value.run_ffc_held_out}
 
 
 def main(argv=None) -> int:

@@ -13,6 +13,7 @@ from mapexrl.planning_value import PlanningValueConfig, planning_value
 from mapexrl.prediction.ensemble import DEFAULT_WEIGHTS
 
 from .core import fig
+from .predictor_ffc import FFC_HELD_OUT_ROOT
 
 #: issue 14's bars
 TARGETS = {
@@ -58,3 +59,33 @@ def run_held_out(quick: bool = False) -> dict:
         print(f"(no held-out ensembles for {', '.join(missing)} in {HELD_OUT_ROOT}: skipped)")
         return {}
     return scored("ensemble_held_out", suffix="_held_out", quick=quick)
+
+
+def run_ffc(quick: bool = False) -> dict:
+    """The building-scale predictor (``weights/predictor_ffc``), suffix ``_ffc``."""
+    from mapexrl.prediction.finetune import DEFAULT_FFC_WEIGHTS
+    if not (DEFAULT_FFC_WEIGHTS / "manifest.json").exists():
+        print(f"(no ensemble in {DEFAULT_FFC_WEIGHTS}: skipped)")
+        return {}
+    return scored(f"ensemble:{DEFAULT_FFC_WEIGHTS}", suffix="_ffc", quick=quick)
+
+
+def run_ffc_held_out(quick: bool = False) -> dict:
+    """Its building-held-out members (``weights/predictor_ffc_held_out/<building>``), each test
+    map scored with the one that never saw its building; suffix ``_ffc_held_out``."""
+    from mapexrl.maps import Map, building_of
+    from mapexrl.prediction.ensemble import EnsemblePredictor
+    from mapexrl.prediction.held_out import test_buildings
+    root = FFC_HELD_OUT_ROOT
+    missing = [b for b in test_buildings() if not (root / b / "manifest.json").exists()]
+    if missing:
+        print(f"(no held-out ensembles for {', '.join(missing)} in {root}: skipped)")
+        return {}
+    loaded = {}
+
+    def factory(m: Map):
+        b = building_of(m.map_id)
+        if b not in loaded:
+            loaded[b] = EnsemblePredictor(root / b, device="cpu", threads=2)
+        return loaded[b]
+    return scored(factory, suffix="_ffc_held_out", quick=quick)

@@ -39,17 +39,19 @@ def quality_figures(q, method: str, prefix: str, observed: bool = True) -> dict:
     return out
 
 
-def run_held_out(quick: bool = False) -> dict:
+def run_held_out(quick: bool = False, root=None, prefix: str = "predictor_held_out") -> dict:
     """The same quality bars for the building-held-out ensembles: each test map scored with the
-    ensemble that never saw a floor of its building (mapexrl.prediction.held_out)."""
+    ensemble that never saw a floor of its building (mapexrl.prediction.held_out), those under
+    ``root`` (default ``weights/predictor_held_out``)."""
     import pandas as pd
 
     from mapexrl.maps import building_of
     from mapexrl.artifacts import HELD_OUT_ROOT
     from mapexrl.prediction.held_out import test_buildings
-    missing = [b for b in test_buildings() if not (HELD_OUT_ROOT / b / "manifest.json").exists()]
+    root = HELD_OUT_ROOT if root is None else root
+    missing = [b for b in test_buildings() if not (root / b / "manifest.json").exists()]
     if missing:
-        print(f"(no held-out ensembles for {', '.join(missing)} in {HELD_OUT_ROOT}: skipped)")
+        print(f"(no held-out ensembles for {', '.join(missing)} in {root}: skipped)")
         return {}
     test = maps_for("test").maps
     starts = evaluation.load_eval_starts(test)
@@ -58,8 +60,8 @@ def run_held_out(quick: bool = False) -> dict:
         ms = [m for m in test if building_of(m.map_id) == b]
         snaps = quality.test_snapshots(ms, starts, n_starts=1 if quick else 3)
         parts.append(quality.evaluate_quality(
-            ms, snaps, {"ensemble_held_out": EnsemblePredictor(HELD_OUT_ROOT / b, device="cpu", threads=2)}))
-    return quality_figures(pd.concat(parts), "ensemble_held_out", "predictor_held_out", observed=False)
+            ms, snaps, {"ensemble_held_out": EnsemblePredictor(root / b, device="cpu", threads=2)}))
+    return quality_figures(pd.concat(parts), "ensemble_held_out", prefix, observed=False)
 
 
 def run(quick: bool = False, weights_dir=DEFAULT_WEIGHTS, prefix: str = "predictor") -> dict:
@@ -77,9 +79,16 @@ def run(quick: bool = False, weights_dir=DEFAULT_WEIGHTS, prefix: str = "predict
     out[f"{prefix}_ensemble_call_ms"] = fig(best_of(lambda: ens.predict(obs), 3 if quick else 10) * 1e3,
                                             "ms", "<= 150 ms")
     manifest = json.loads((weights_dir / "manifest.json").read_text())
-    out[f"{prefix}_train_time_min"] = fig(manifest["train_time_s"] / 60, "min (recorded at training)",
-                                          "<= 60 min" if manifest["profile"] == "paper" else "<= 3 min")
-    out[f"{prefix}_snapshots"] = fig(manifest["n_snapshots"], "snapshots")
+    if manifest.get("arch") == "ffc_unet":   # pretrained trunk + fine-tuned members
+        out[f"{prefix}_pretrain_time_min"] = fig(manifest["trunk"]["train_time_s"] / 60,
+                                                 "min (recorded at training)", "<= 150 min a run")
+        out[f"{prefix}_finetune_time_min"] = fig(manifest["finetune_time_s"] / 60,
+                                                 "min (recorded at training, all members)")
+        out[f"{prefix}_pretrain_plans"] = fig(manifest["trunk"]["plans_seen"], "generated plans")
+    else:
+        out[f"{prefix}_train_time_min"] = fig(manifest["train_time_s"] / 60, "min (recorded at training)",
+                                              "<= 60 min" if manifest["profile"] == "paper" else "<= 3 min")
+        out[f"{prefix}_snapshots"] = fig(manifest["n_snapshots"], "snapshots")
     test = maps_for("test").maps
     snaps = quality.test_snapshots(test, evaluation.load_eval_starts(test), n_starts=1 if quick else 3)
     q = quality.evaluate_quality(test, snaps, {"ensemble": ens})

@@ -23,6 +23,9 @@ from mapexrl.sources import maps_for
 
 from .core import best_of, fig
 
+#: the building-held-out members of the building-scale predictor, one folder per test building
+FFC_HELD_OUT_ROOT = DEFAULT_FFC_WEIGHTS.parent / "predictor_ffc_held_out"
+
 
 def _untrained_ensemble(folder: Path, n_members: int = 3) -> Path:
     cfg = FFCConfig()
@@ -56,3 +59,15 @@ def run(quick: bool = False) -> dict:
     out["predictor_ffc_member_weights_mb"] = fig(size / 1e6, "MB", "<= 10 MB")
     out["predictor_ffc_timed_trained_weights"] = fig(float(trained), "1 = trained ensemble")
     return out
+
+
+def run_quality(quick: bool = False) -> dict:
+    """Quality on the test maps (the bars of :mod:`.predictor`), prefix ``predictor_ffc``."""
+    from . import predictor
+    return predictor.run(quick, weights_dir=DEFAULT_FFC_WEIGHTS, prefix="predictor_ffc")
+
+
+def run_held_out(quick: bool = False) -> dict:
+    """The building-held-out quality, prefix ``predictor_ffc_held_out``."""
+    from . import predictor
+    return predictor.run_held_out(quick, root=FFC_HELD_OUT_ROOT, prefix="predictor_ffc_held_out")
