@@ -38,6 +38,16 @@ def run(quick: bool = False) -> dict:
         out["reproduce_fresh_clone_min"] = fig(rec["wall_s"] / 60, f"min wall, fresh clone, "
                                                f"./reproduce.sh --reevaluate at {rec['commit']}",
                                                "<= 45 min")
+    for name, key, what, target in (
+            ("fresh_clone_skip.json", "reproduce_fresh_clone_skip_min",
+             "./reproduce.sh, every stage up to date", "<= 5 min, git status clean"),
+            ("quick_from_scratch.json", "reproduce_quick_from_scratch_min",
+             "./reproduce.sh --profile quick --from-scratch", "<= 5 min on 2 idle cores")):
+        path = REPO_ROOT / "results" / "notebooks" / name
+        if path.exists():   # written by hand from the timed run it describes (its command inside)
+            rec = json.loads(path.read_text())
+            out[key] = fig(rec["wall_s"] / 60, f"min wall, fresh clone, {what} at {rec['commit']}",
+                           target)
     summary = REPO_ROOT / "results" / "table2" / "table2.csv"
     if summary.exists():
         s = pd.read_csv(summary)
