@@ -180,6 +180,9 @@ def _record_benchmark(clicks: list[float]) -> None:
 
 
 def test_play_the_study_in_a_real_browser(lab):
+    from mapexrl.pipeline import is_kth_data
+    if not is_kth_data(None):   # without them notebook 05 plays generated plans with its own, untrained ensemble
+        pytest.skip("no KTH maps here: the browser test plays Map 1 with the committed ensemble")
     browser_path = chromium_path()
     if browser_path is None:
         pytest.skip("Chromium not found: environment/setup_env.sh installs the Debian package "
