@@ -35,6 +35,7 @@ from .simulator import Simulator
 from .sources import generated_maps
 from .starts import (STARTS_PER_MAP, STARTS_SEED, STARTS_VERSION, draw_eval_starts,
                      load_eval_starts, starts_file)
+from .progress import tqdm
 
 __all__ = ["Episode", "RunSpec", "code_version", "draw_eval_starts", "episodes_for", "evaluate",
            "episode_seed", "finished", "load_episode", "load_eval_starts", "load_rows", "row_key", "run_job", "run_protocol",
@@ -241,7 +242,6 @@ def evaluate(episodes: Iterable[Episode], spec: RunSpec, cfg: Config = Config(),
         replace: run again the finished episodes that another run produced.
     """
     from joblib import Parallel, delayed, parallel_config
-    from tqdm.auto import tqdm
 
     out = Path(spec.out_dir)
     episodes = list(episodes)

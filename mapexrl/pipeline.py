@@ -35,6 +35,7 @@ from traitlets.config import Config as TraitletsConfig
 from .artifacts import code_sha
 from .config import REPO_ROOT, resolve_data_dir
 from .maps import available_maps, split_ids
+from .progress import PROGRESS_ENV
 from .registry import missing_policy
 
 
@@ -62,7 +63,12 @@ class Stage:
 #: the committed weights the evaluation stages depend on (a retrained policy reruns them)
 TRAINED_WEIGHTS = ("{weights}/predictor", "{weights}/policies/mapexrl/policy.pt",
                    "{weights}/policies/no_pred/policy.pt",
-                   "{weights}/policies/motion_primitive/policy.pt")
+                   "{weights}/policies/motion_primitive/policy.pt",
+                   "{weights}/policies/mapexrl_plus/policy.pt",
+                   "{weights}/policies/no_pred_plus/policy.pt")
+#: episode budget B of the quick profile's evaluation stages (04, 06): a smoke run; the paper
+#: profile keeps the paper's 500 (the user-study stage always uses the study's budget)
+QUICK_BUDGET = 200
 #: where stages write; the disk each stage takes is the growth of these folders
 OUTPUT_ROOTS = ("weights", "results", "figures", "work")
 
@@ -138,6 +144,12 @@ class StagePaths:
     @property
     def quick(self) -> bool:
         return self.profile == "quick"
+
+    @property
+    def budget(self) -> int | None:
+        """Episode budget of the run's evaluation stages: :data:`QUICK_BUDGET` under the quick
+        profile, None (the paper's) otherwise."""
+        return QUICK_BUDGET if self.quick else None
 
     @property
     def policies(self) -> Path:
@@ -451,6 +463,22 @@ def run(profile: str = "paper", from_scratch: bool = False, data_dir: str | None
         if not stages:
             print(f"no stage matches {', '.join(only)}", file=sys.stderr)
             return 2
+    # the kernels draw plain-text progress bars (mapexrl.progress) and their stderr is copied to
+    # the terminal, so that a long stage shows its progress
+    progress_env = os.environ.get(PROGRESS_ENV)
+    os.environ[PROGRESS_ENV] = "text"
+    try:
+        return _run_stages(stages, paths, params, from_scratch, reevaluate, no_train, total, timings, pm)
+    finally:
+        if progress_env is None:
+            os.environ.pop(PROGRESS_ENV, None)
+        else:
+            os.environ[PROGRESS_ENV] = progress_env
+
+
+def _run_stages(stages, paths: StagePaths, params: dict, from_scratch: bool, reevaluate: bool,
+                no_train: bool, total: float, timings: list[dict], pm) -> int:
+    profile, data_dir = params["profile"], params["data_dir"]
     with tempfile.TemporaryDirectory(prefix="mapexrl-kernel-") as ipc_dir:
         for stage in stages:
             stamp_file = paths.stamp(stage.name)
@@ -480,6 +508,7 @@ def run(profile: str = "paper", from_scratch: bool = False, data_dir: str | None
                                                 **({"from_scratch": True} if scratch else {}),
                                                 **({"reevaluate": True} if forced else {})},
                                     cwd=str(REPO_ROOT / "notebooks"), progress_bar=False,
+                                    stderr_file=sys.stderr,
                                     kernel_name="python3", config=kernel_config(ipc_dir))
             except Exception as exc:  # papermill wraps the cell's error; say where to look
                 print(f"\n[{stage.name}] FAILED after {time.perf_counter() - t:.1f} s: "

@@ -59,6 +59,7 @@ from .registry import make_predictor
 from .scoring import FrontierRaycaster
 from .simulator import Decision, Simulator
 from .sources import maps_for
+from .progress import tqdm
 
 PredictorSpec = Union[str, Predictor, Callable[[Map], Predictor]]
 
@@ -205,7 +206,6 @@ def collect(predictor: PredictorSpec, maps_: Sequence[Map], starts: dict, cfg: C
             ``pv.starts_per_map`` are used).
         cfg: the simulator's configuration (its scoring rule is replaced by ``pv.stop_rules``).
     """
-    from tqdm.auto import tqdm
 
     samples: list[DecisionSample] = []
     jobs = [(m, i, s) for m in maps_ for i, s in enumerate(np.asarray(starts[m.map_id])[:pv.starts_per_map])]

@@ -21,6 +21,8 @@ COMBINED = "Combined"
 #: table names of the rule planners that are not in the paper (mapexrl.planners), after its six
 RULE_NAMES = {"utility_greedy": "Utility Greedy", "prediction_greedy": "Prediction Greedy",
               "random_utility_top_n": "Random (utility top-N)"}
+#: the successors of issue 15 (mapexrl.rl.plus; docs/deviations.md, "MapExRL+"): not the paper's
+SUCCESSOR_NAMES = {"mapexrl_plus": "MapExRL+", "no_pred_plus": "No-Pred+"}
 
 
 @functools.lru_cache(maxsize=1)
@@ -30,8 +32,9 @@ def paper_results() -> dict:
 
 
 def method_names() -> dict[str, str]:
-    """Table name of every named method, in Table II order: the paper's six, then the rules."""
-    return {**paper_results()["method_names"], **RULE_NAMES}
+    """Table name of every named method, in Table II order: the paper's six, the successors,
+    then the rules."""
+    return {**paper_results()["method_names"], **SUCCESSOR_NAMES, **RULE_NAMES}
 
 
 def table2_order(methods) -> list[str]:

@@ -22,11 +22,11 @@
 # %% tags=["parameters"]
 # Parameters (papermill; the names of `python -m mapexrl evaluate`)
 profile = "paper"  # quick or paper
-methods = "mapexrl,mapex,no_pred,random,nearest,motion_primitive,utility_greedy,prediction_greedy,random_utility_top_n"
+methods = "mapexrl,mapex,no_pred,random,nearest,motion_primitive,utility_greedy,prediction_greedy,random_utility_top_n,mapexrl_plus,no_pred_plus"  # the successors (issue 15) are left out, with a warning, where untrained
 data = None  # folder of maps in MapEx format (None: MAPEXRL_DATA, else the shared KTH folder)
 starts = None  # starts per map (None: 15, or 1 for the quick profile)
 seed = None  # seed of drawn starts and of the episodes (None: the protocol's)
-budget = None  # B: steps per episode (None: the paper's 500)
+budget = None  # B: steps per episode (None: the paper's 500; the quick profile's 200, mapexrl.pipeline.QUICK_BUDGET)
 top_n = None  # N: frontier slots (None: the paper's 10; the trained policies fix it)
 out = None  # episodes folder (None: the run's, mapexrl.pipeline.stage_paths: results/evaluation/ensemble on the KTH maps; work/quick/evaluation for quick)
 jobs = -1  # worker processes (-1: all cores)
@@ -54,7 +54,7 @@ fig_dir = Path(fig_dir or paths.figures)
 results_dir = Path(results_dir or paths.results)
 out = Path(out or paths.episodes)
 table_dir = results_dir / f"table2{sfx}"
-cfg = configure(starts=starts or (1 if setup.quick else None), seed=seed, budget=budget, top_n=top_n, data=data)
+cfg = configure(starts=starts or (1 if setup.quick else None), seed=seed, budget=budget or paths.budget, top_n=top_n, data=data)
 test = maps_for("test", data)
 names = tables.method_names()
 display(Markdown(f"**Maps:** {'KTH floor plans' if test.kth else '**GENERATED floor plans (no KTH data found): not comparable to the paper**'}; "

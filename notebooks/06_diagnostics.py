@@ -82,7 +82,7 @@ train_dir = diag / "train_maps"
 if (from_scratch or rerun_training_maps) and train_dir.exists():
     shutil.rmtree(train_dir)
 # finished episodes of the same run are reused, those of another run (weights, config, library) run again
-cfg = configure(starts=starts or (1 if quick else 3), data=data)
+cfg = configure(starts=starts or (1 if quick else 3), budget=paths.budget, data=data)  # quick: a shorter budget
 methods = ["mapex", "mapexrl", "random", "utility_greedy", "prediction_greedy", "random_utility_top_n"]
 train_rows, wall = evaluation.run_protocol(methods, train_maps, train_dir, predictor_name, cfg, kth=train.kth,
                                            policy_dir=setup.policy_dir, n_jobs=jobs, replace=True)

@@ -1,4 +1,5 @@
 import json
+import os
 from pathlib import Path
 
 import nbformat
@@ -164,3 +165,46 @@ def test_a_run_on_other_maps_writes_only_under_work(tiny_stage, tmp_path, monkey
     assert pipeline.TCP_WARNING not in out + err
     assert pipeline.run(profile, data_dir=str(empty), stages=(stage,)) == 0
     assert "tiny (up to date)" in capfd.readouterr().out
+
+
+def test_a_stage_shows_its_progress_in_the_terminal(tmp_path, monkeypatch, capfd):
+    """The kernel draws plain-text bars (MAPEXRL_PROGRESS=text) and its stderr reaches the terminal."""
+    nb = nbformat.v4.new_notebook()
+    p = nbformat.v4.new_code_cell('profile = "paper"\ndata = None\nfrom_scratch = False')
+    p.metadata["tags"] = ["parameters"]
+    nb.cells = [p, nbformat.v4.new_code_cell(
+        "import os, pathlib, sys\n"
+        "from mapexrl.progress import tqdm, TextTqdm\n"
+        "assert tqdm is TextTqdm, tqdm\n"
+        "for _ in tqdm(range(3), desc='tiny-stage-bar', mininterval=0): pass\n"
+        f"pathlib.Path({str(tmp_path)!r}, 'out.txt').write_text(os.environ['MAPEXRL_PROGRESS'])")]
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    (tmp_path / "nb.ipynb").write_text(nbformat.writes(nb))
+    monkeypatch.setattr(pipeline, "REPO_ROOT", tmp_path)
+    monkeypatch.setattr(pipeline, "imported_modules", lambda source: {"mapexrl"})
+    monkeypatch.setattr(pipeline, "stage_outputs", lambda st, paths: list(st.outputs))
+    (tmp_path / "mapexrl").mkdir()
+    (tmp_path / "notebooks").mkdir()
+    monkeypatch.delenv("MAPEXRL_PROGRESS", raising=False)
+    stage = pipeline.Stage("tiny", "nb.ipynb", outputs=("out.txt",))
+    assert pipeline.run(stages=(stage,), out_dir=tmp_path / "runs") == 0
+    err = capfd.readouterr().err
+    assert "tiny-stage-bar" in err and "3/3" in err
+    assert (tmp_path / "out.txt").read_text() == "text"
+    assert "MAPEXRL_PROGRESS" not in os.environ  # restored after the run
+
+
+def test_progress_bars_are_widgets_outside_the_pipeline(monkeypatch):
+    import importlib
+    import io
+
+    from tqdm.auto import tqdm as auto
+
+    from mapexrl import progress
+    monkeypatch.setenv("MAPEXRL_PROGRESS", "text")
+    assert importlib.reload(progress).tqdm is progress.TextTqdm
+    bar = progress.TextTqdm(total=1, file=io.StringIO())
+    assert bar.mininterval == progress.TEXT_INTERVAL_S and bar.ascii
+    bar.close()
+    monkeypatch.delenv("MAPEXRL_PROGRESS")
+    assert importlib.reload(progress).tqdm is auto

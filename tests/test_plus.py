@@ -280,6 +280,11 @@ def test_interrupted_run_resumes_to_the_same_result(tmp_path, algorithm):
     assert (b_dir / "train_log.jsonl").read_text() == (tmp_path / "a" / "train_log.jsonl").read_text()
     assert {r["phase"] for r in log if r["event"] == "episode"} == {"seed", "finetune"}
     assert any(r["event"] == "pretrained" for r in log)
+    # the run's summary: the validation table and the training curves
+    from mapexrl.rl import plus_summary
+    assert plus_summary.run_table(tmp_path / "a").count("\n| ") == 1 + len(run_a["validations"])
+    png = plus_summary.training_figure([tmp_path / "a", b_dir], tmp_path / "curves.png")
+    assert png.read_bytes()[:4] == b"\x89PNG" and png.stat().st_size > 10_000
 
 
 def test_resume_after_kill_9_matches_an_uninterrupted_run(tmp_path):

@@ -18,14 +18,20 @@ LEGACY_NAMES = {"tools.diagnostic_planners:UtilityGreedy": "utility_greedy",
 PAIRS = [(m, "mapex") for m in ("prediction_greedy", "mapexrl", "random", "utility_greedy",
                                 "no_pred", "random_utility_top_n")] + \
         [("no_pred", "mapexrl"), ("random_utility_top_n", "random"),
-         ("mapexrl", "prediction_greedy"), ("no_pred", "utility_greedy")]
+         ("mapexrl", "prediction_greedy"), ("no_pred", "utility_greedy"),
+         # the successors (issue 15's bars): against the best fixed rule, MapEx, the paper's
+         # MapExRL, and each other (predictions help)
+         ("mapexrl_plus", "utility_greedy"), ("mapexrl_plus", "mapex"), ("mapexrl_plus", "mapexrl"),
+         ("mapexrl_plus", "no_pred_plus"), ("no_pred_plus", "utility_greedy"),
+         ("no_pred_plus", "no_pred")]
 
 #: the bars of the figure, by method (rows absent from the episodes are left out)
 FIGURE_NAMES = {"random": "Random in MapExRL's set", "ckpt5500": "MapExRL @5 500",
                 "ckpt8000": "MapExRL @8 000", "mapexrl": "MapExRL (final)",
                 "prediction_greedy": "best prediction score (slot 0 of MapExRL's set)",
                 "no_pred": "No-Pred (final)", "random_utility_top_n": "Random in No-Pred's set",
-                "utility_greedy": "best utility score (slot 0 of No-Pred's set)"}
+                "utility_greedy": "best utility score (slot 0 of No-Pred's set)",
+                "mapexrl_plus": "MapExRL+ (successor)", "no_pred_plus": "No-Pred+ (successor)"}
 #: fixed rules (hatched in the figure)
 RULES = ("random", "prediction_greedy", "random_utility_top_n", "utility_greedy")
 
@@ -61,10 +67,14 @@ def paired_table(sources: dict[str, pd.DataFrame], pairs=PAIRS) -> pd.DataFrame:
         for a, b in pairs:
             if a not in w or b not in w:
                 continue
-            mean, ci, n = mean_ci((w[a] - w[b]).dropna())
+            both = w[[a, b]].dropna()
+            if both.empty:   # never on the same starts
+                continue
+            mean, ci, n = mean_ci(both[a] - both[b])
+            mean_b = both[b].mean()
             out.append({"maps": where, "difference": f"{a} − {b}", "mean": mean, "ci95": ci,
-                        "percent of b": 100 * mean / w[b].mean(), "n": n,
-                        "mean a": w[a].mean(), "mean b": w[b].mean()})
+                        "percent of b": 100 * mean / mean_b if mean_b else float("nan"), "n": n,
+                        "mean a": both[a].mean(), "mean b": mean_b})
     return pd.DataFrame(out)
 
 

@@ -31,6 +31,7 @@ from ..metrics import coverage
 from ..planners import RULES, run_episode
 from ..predictors import ObservedOnlyPredictor, fixed_test_double
 from ..simulator import Simulator
+from ..progress import tqdm
 
 DATA_VERSION = 1
 FACTOR = 2
@@ -152,7 +153,6 @@ def build_dataset(maps_: Sequence[Map], cfg: DataConfig = DataConfig(),
                   sources: Sequence[str] | None = None) -> list[MapSnapshots]:
     """Snapshots of every map (cached per map), built in parallel worker processes."""
     from joblib import Parallel, delayed
-    from tqdm.auto import tqdm
 
     test = set(split_ids("test"))
     bad = [m.map_id for m in maps_ if m.map_id in test]

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
-from tqdm.auto import tqdm
+from ..progress import tqdm
 
 from ..config import REPO_ROOT
 from ..grid import FREE, OCCUPIED, new_observed_map

@@ -26,7 +26,7 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 from scipy import stats
-from tqdm.auto import tqdm
+from ..progress import tqdm
 
 from ..config import NEVER, Config, EpisodeConfig
 from ..grid import OCCUPIED, UNKNOWN

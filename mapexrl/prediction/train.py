@@ -24,6 +24,7 @@ import torch.nn.functional as F
 
 from .data import MapSnapshots
 from .model import MapUNet, ModelConfig, n_parameters
+from ..progress import tqdm
 
 
 @dataclass(frozen=True)
@@ -42,7 +43,7 @@ class TrainConfig:
 
 
 PROFILES = {
-    "quick": TrainConfig(steps=40, batch_size=8, checkpoint_every=20, log_every=5),
+    "quick": TrainConfig(steps=24, batch_size=8, checkpoint_every=12, log_every=4),
     "paper": TrainConfig(),
 }
 
@@ -123,7 +124,6 @@ def train_member(data: Sequence[MapSnapshots], out_dir: str | Path, cfg: TrainCo
         step = state["step"]
     elif log_path.exists():
         log_path.unlink()
-    from tqdm.auto import tqdm
     bar = tqdm(total=cfg.steps, initial=step, desc=desc, disable=not progress, unit="step")
     t_start = time.perf_counter()
     model.train()

@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from scipy.stats import spearmanr
-from tqdm.auto import tqdm
+from ..progress import tqdm
 
 from ..artifacts import POLICY_FILE, POLICY_ROOT, code_version
 from ..config import Config

@@ -17,7 +17,7 @@ from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.monitor import Monitor
-from tqdm.auto import tqdm
+from ..progress import tqdm
 
 from ..artifacts import POLICY_FILE, POLICY_ROOT, code_version
 from ..config import Config
