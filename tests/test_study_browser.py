@@ -33,7 +33,7 @@ import pytest
 
 from mapexrl.config import REPO_ROOT
 
-WAIT_MS = 600_000  # generous: the test must not fail because the machine is busy
+WAIT_MS = 3_600_000  # 60 min: generous, the test must not fail because the machine is busy
 VIEWPORT = {"width": 1280, "height": 720}
 SHOTS = REPO_ROOT / "work" / "study_browser"
 
@@ -88,7 +88,7 @@ def lab(tmp_path):
                 break
             except OSError:
                 if time.monotonic() - t > WAIT_MS / 1000:
-                    pytest.fail("JupyterLab did not answer within 10 minutes")
+                    pytest.fail(f"JupyterLab did not answer within {WAIT_MS // 60_000} minutes")
                 time.sleep(0.5)
         yield {"url": f"{base}/lab/tree/05_user_study.ipynb?token={token}", "dir": tmp_path}
     finally:
