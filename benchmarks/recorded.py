@@ -73,6 +73,9 @@ def run(quick: bool = False) -> dict:
             for r in pd.read_csv(imp).itertuples():
                 # the combined figures are the paper's quoted ones (its text's rounding)
                 if pd.notna(r.ours_percent) and (r.quoted or not r.comparison.endswith(", Combined")):
-                    key = "table2_improvement_" + r.comparison.lower().replace(", ", "_").replace(" ", "_")
-                    out[key] = fig(r.ours_percent, f"% (paper {r.paper_percent:+.1f} %)")
+                    key = "table2_improvement_" + r.comparison.lower().replace(", ", "_").replace(
+                        " ", "_").replace("+", "_plus")
+                    paper = f"paper {r.paper_percent:+.1f} %" if pd.notna(r.paper_percent) \
+                        else "no paper figure"
+                    out[key] = fig(r.ours_percent, f"% ({paper})")
     return out

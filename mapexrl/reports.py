@@ -100,8 +100,9 @@ def timings_block() -> str | None:
         if t is None:
             rows.append(f"| {stage.name} | — | — | not run yet by the pipeline | — | {train_txt} |")
             continue
+        reused = "committed weights; episodes of the same run reused, the rest run"
         how = "from scratch" if t.get("from_scratch") else ("re-evaluated" if t.get("reevaluate")
-                                                            else "committed weights / episodes reused")
+                                                            else reused)
         rows.append(f"| {stage.name} | {_duration(t['seconds'])} | {t['disk_mb']:.1f} MB | {how} | "
                     f"{t['finished']} | {train_txt} |")
     sizes = []
