@@ -16,7 +16,9 @@ from .core import fig
 
 def run(quick: bool = False) -> dict:
     out = {}
-    for variant in ("mapexrl", "no_pred", "motion_primitive"):
+    # SB3 runs (mapexrl.rl.training) count environment steps and may record pauses; the
+    # successors' runs (mapexrl.rl.plus) count decisions and never pause
+    for variant in ("mapexrl", "no_pred", "motion_primitive", "mapexrl_plus", "no_pred_plus"):
         path = REPO_ROOT / "weights" / "policies" / variant / "run.json"
         if not path.exists() or not (path.parent / "policy.pt").exists():
             continue
@@ -29,22 +31,9 @@ def run(quick: bool = False) -> dict:
             # the bar counts the run's own time: not the pauses it spent stopped for other jobs
             out[f"train_{variant}_unpaused_h"] = fig((wall - paused) / 3600, "h wall, pauses excluded",
                                                      "<= 3 h" if variant != "motion_primitive" else None)
-            steps = info["num_timesteps"]
+            steps = info.get("num_timesteps", info.get("decisions"))
             out[f"train_{variant}_steps_per_s"] = fig(steps / max(wall - paused, 1e-9),
                                                       "environment steps/s (unpaused)")
-    for variant in ("mapexrl_plus", "no_pred_plus"):   # mapexrl.rl.plus: its own run.json
-        path = REPO_ROOT / "weights" / "policies" / variant / "run.json"
-        if not path.exists() or not (path.parent / "policy.pt").exists():
-            continue
-        info = json.loads(path.read_text())
-        wall = info.get("train_time_s")  # summed over invocations; a killed one's lost minutes not
-        if wall is not None:
-            out[f"train_{variant}_unpaused_h"] = fig(
-                wall / 3600, f"h wall over {info.get('invocations', '?')} invocation(s), "
-                f"{info.get('decisions', '?')} decisions (the run never pauses: it shared the cores "
-                f"with whatever else ran)", "<= 3 h")
-            out[f"train_{variant}_decisions_per_s"] = fig(info["decisions"] / max(wall, 1e-9),
-                                                          "decisions/s, seeding and validation included")
     fresh = REPO_ROOT / "results" / "notebooks" / "fresh_clone_run.json"
     if fresh.exists():  # written beside the executed notebooks by the fresh-clone run it describes
         rec = json.loads(fresh.read_text())
