@@ -1,15 +1,17 @@
 """Planning value of a predictor (issue 14, ``mapexrl.planning_value``): how well the prediction
 score ranks the frontiers of Nearest episodes by their realised gain, beside the utility score.
 
-Suite ``planning_value``: the committed ensemble, with the per-cell stop rule (the default: the
-figures' plain names) and with the accumulating rule (suffix ``_accumulate``). Suite
+Suite ``planning_value``: the committed ensemble, with the defaults (per-cell stop rule, total
+predictive variance: the figures' plain names), with the across-member variance (suffix
+``_variance``, the paper's score), with the accumulating rule (``_accumulate``) and both
+(``_accumulate_variance``). Suite
 ``planning_value_held_out``: the building-held-out ensembles (suffix ``_held_out``), each test map
 scored with the ensemble that never saw its building. Any other predictor:
 ``mapexrl.planning_value.planning_value(name_or_predictor)``.
 """
 from __future__ import annotations
 
-from mapexrl.planning_value import PlanningValueConfig, planning_value
+from mapexrl.planning_value import PlanningValueConfig, planning_value, variant_suffix
 from mapexrl.prediction.ensemble import DEFAULT_WEIGHTS
 
 from .core import fig
@@ -34,14 +36,16 @@ UNITS = {
 
 
 def scored(predictor, suffix: str = "", quick: bool = False) -> dict:
-    """The figures of ``predictor`` for both stop rules, named for results/benchmarks.json:
-    ``<figure><suffix>`` for the per-cell rule, ``<figure><suffix>_accumulate`` for the other."""
+    """The figures of ``predictor`` for every stop rule and uncertainty, named for
+    results/benchmarks.json: ``<figure><suffix><variant>`` (:func:`~mapexrl.planning_value.
+    variant_suffix`; the bars are the defaults')."""
     pv = PlanningValueConfig(starts_per_map=1, max_decisions=4) if quick else PlanningValueConfig()
     out = {}
-    for rule, figs in planning_value(predictor, pv=pv).items():
-        tail = suffix + ("" if rule == "per_cell" else f"_{rule}")
+    for (rule, unc), figs in planning_value(predictor, pv=pv).items():
+        variant = variant_suffix(rule, unc)
         for key, value in figs.items():
-            out[key + tail] = fig(value, UNITS[key], TARGETS.get(key) if rule == "per_cell" else None)
+            out[key + suffix + variant] = fig(value, UNITS[key],
+                                              None if variant else TARGETS.get(key))
     return out
 
 

@@ -96,6 +96,8 @@ class MetricConfig:
 
 #: Values of ``ScoringConfig.prediction_stop_rule``.
 PREDICTION_STOP_RULES = ("per_cell", "accumulate")
+#: Values of ``ScoringConfig.prediction_uncertainty``.
+PREDICTION_UNCERTAINTIES = ("total", "variance")
 
 
 @dataclass(frozen=True)
@@ -112,6 +114,11 @@ class ScoringConfig:
     """Where a beam of the prediction score stops: ``"per_cell"`` at the first cell whose
     predicted mean is >= stop_probability (MapEx); ``"accumulate"`` once the summed mean of the
     visited cells reaches it (SPEC's form, the default before issue 14)."""
+    prediction_uncertainty: str = "total"
+    """What the prediction score sums over the cells its beams visit: ``"total"`` the ensemble's
+    total predictive variance p(1 - p) of the ensemble mean p on cells unknown now (issue 14);
+    ``"variance"`` the variance across the members (SPEC, the paper; the default before). The
+    MapEx baseline's score always sums the variance across the members, as MapEx does."""
     top_n: int = 10
     """Frontier slots of the policy (N)."""
     dedup_radius_m: float = 5.0

@@ -29,6 +29,7 @@ import tempfile
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from unittest import mock
 
 from traitlets.config import Config as TraitletsConfig
 
@@ -465,15 +466,9 @@ def run(profile: str = "paper", from_scratch: bool = False, data_dir: str | None
             return 2
     # the kernels draw plain-text progress bars (mapexrl.progress) and their stderr is copied to
     # the terminal, so that a long stage shows its progress
-    progress_env = os.environ.get(PROGRESS_ENV)
-    os.environ[PROGRESS_ENV] = "text"
-    try:
+    # (the variable is restored, or removed, on the way out)
+    with mock.patch.dict(os.environ, {PROGRESS_ENV: "text"}):
         return _run_stages(stages, paths, params, from_scratch, reevaluate, no_train, total, timings, pm)
-    finally:
-        if progress_env is None:
-            os.environ.pop(PROGRESS_ENV, None)
-        else:
-            os.environ[PROGRESS_ENV] = progress_env
 
 
 def _run_stages(stages, paths: StagePaths, params: dict, from_scratch: bool, reevaluate: bool,

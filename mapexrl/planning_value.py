@@ -40,14 +40,17 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import math
+import sys
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable, Sequence, Union
 
 import numpy as np
 from scipy import stats
 
-from .config import PREDICTION_STOP_RULES, Config
+from .config import PREDICTION_STOP_RULES, PREDICTION_UNCERTAINTIES, Config
 from .evaluation import load_eval_starts
 from .grid import OCCUPIED, UNKNOWN
 from .lidar import Lidar
@@ -56,7 +59,7 @@ from .metrics import IoUMetric, dilate
 from .planners import NearestFrontier
 from .predictors import Predictor
 from .registry import make_predictor
-from .scoring import FrontierRaycaster
+from .scoring import FrontierRaycaster, total_variance
 from .simulator import Decision, Simulator
 from .sources import maps_for
 from .progress import tqdm
@@ -82,6 +85,9 @@ class PlanningValueConfig:
     """Seed of the bootstrap."""
     stop_rules: tuple[str, ...] = PREDICTION_STOP_RULES
     """Prediction-score stop rules scored on the same decisions."""
+    uncertainties: tuple[str, ...] = PREDICTION_UNCERTAINTIES
+    """What the prediction score sums (``ScoringConfig.prediction_uncertainty``), each scored
+    with every stop rule on the same decisions."""
 
 
 @dataclass
@@ -96,7 +102,8 @@ class DecisionSample:
     utility: np.ndarray
     """float64 [C] utility score."""
     prediction: dict = field(default_factory=dict)
-    """stop rule -> float64 [C] prediction score (visible variance / path metres)."""
+    """(stop rule, uncertainty) -> float64 [C] prediction score (visible uncertainty / path
+    metres)."""
     visited: dict = field(default_factory=dict)
     """stop rule -> int64 [C, 2] cells visited by the prediction raycast (all, unknown now)."""
     truly_visible: np.ndarray | None = None
@@ -183,9 +190,11 @@ def _sample(sim: Simulator, d: Decision, raycasters: dict, truth: FrontierRaycas
     path_m = np.maximum(d.path_m[c], d.resolution_m)
     s = DecisionSample(map_id=m.map_id, start_index=start_index, decision=index, gain=gain,
                        utility=d.utility[c])
+    fields = np.stack([d.variance, total_variance(d.observed, d.mean)])
     for rule, rc in raycasters.items():
-        _, var, visited = rc.raycast(d.observed, d.mean, d.variance, centres)
-        s.prediction[rule] = var / path_m
+        _, sums, visited = rc.raycast(d.observed, d.mean, fields, centres)
+        for j, unc in enumerate(("variance", "total")):
+            s.prediction[rule, unc] = sums[:, j] / path_m
         s.visited[rule] = visited
     truth_mean = m.ground_truth.astype(np.float32)
     s.truly_visible = truth.raycast(d.observed, truth_mean, truth_mean, centres)[2]
@@ -233,16 +242,18 @@ def collect(predictor: PredictorSpec, maps_: Sequence[Map], starts: dict, cfg: C
 
 
 def figures(samples: Sequence[DecisionSample], rule: str = "per_cell",
-            pv: PlanningValueConfig = PlanningValueConfig()) -> dict[str, float]:
-    """The benchmark's figures (module docstring) for one stop rule, plus the number of
-    decisions they rest on (``frontier_rank_decisions``)."""
+            pv: PlanningValueConfig = PlanningValueConfig(), uncertainty: str = "total"
+            ) -> dict[str, float]:
+    """The benchmark's figures (module docstring) for one stop rule and one uncertainty, plus the
+    number of decisions they rest on (``frontier_rank_decisions``)."""
     rho_p, rho_u, top1, ratios, ratios_unknown, free_p = [], [], [], [], [], []
     for s in samples:
-        rp, ru = spearman(s.prediction[rule], s.gain), spearman(s.utility, s.gain)
+        score = s.prediction[rule, uncertainty]
+        rp, ru = spearman(score, s.gain), spearman(s.utility, s.gain)
         if not math.isnan(rp):
             rho_p.append(rp)
             rho_u.append(ru)
-        t = top1_ratio(s.prediction[rule], s.gain)
+        t = top1_ratio(score, s.gain)
         if not math.isnan(t):
             top1.append(t)
         ratio = s.visited[rule] / np.maximum(s.truly_visible, 1)
@@ -266,15 +277,41 @@ def figures(samples: Sequence[DecisionSample], rule: str = "per_cell",
 
 def planning_value(predictor: PredictorSpec = "ensemble", maps_: Sequence[Map] | None = None,
                    cfg: Config = Config(), pv: PlanningValueConfig = PlanningValueConfig(),
-                   progress: bool = True) -> dict[str, dict[str, float]]:
+                   progress: bool = True) -> dict[tuple[str, str], dict[str, float]]:
     """Score ``predictor`` (a name such as ``"ensemble"``, ``"ensemble:DIR"``,
     ``"ensemble_held_out"``, a ``Map -> Predictor`` factory, or a predictor) on the test maps
-    (or ``maps_``, drawing starts for maps without fixed ones). Returns stop rule -> figures."""
+    (or ``maps_``, drawing starts for maps without fixed ones). Returns (stop rule, uncertainty)
+    -> figures."""
     if maps_ is None:
         maps_ = maps_for("test").maps
     starts = load_eval_starts(maps_, n=pv.starts_per_map)
     samples = collect(predictor, maps_, starts, cfg, pv, progress)
-    return {rule: figures(samples, rule, pv) for rule in pv.stop_rules}
+    return {(rule, unc): figures(samples, rule, pv, unc)
+            for rule in pv.stop_rules for unc in pv.uncertainties}
+
+
+def variant_suffix(rule: str, uncertainty: str) -> str:
+    """The suffix of a variant's figures in ``results/benchmarks.json``: none for the defaults
+    (per-cell stop, total variance), else ``_<rule>`` and / or ``_<uncertainty>``."""
+    return "".join(f"_{x}" for x, default in ((rule, "per_cell"), (uncertainty, "total"))
+                   if x != default)
+
+
+def parse_maps(spec: str, data_dir=None) -> list[Map]:
+    """The maps of ``--maps``: a split (``test``, ``train``) or generated plans by seed,
+    ``generated:A-B`` (seeds A..B-1), for choosing a score on maps that are not test maps."""
+    from .sources import generated_map
+    if spec.startswith("generated:"):
+        try:
+            a, b = (int(x) for x in spec.split(":", 1)[1].split("-"))
+        except ValueError:
+            raise SystemExit(f"--maps {spec!r}: expected generated:A-B (seeds A..B-1)") from None
+        if b <= a:
+            raise SystemExit(f"--maps {spec!r}: no seeds in {a}..{b - 1}")
+        return [generated_map(s) for s in range(a, b)]
+    if spec not in ("test", "train"):
+        raise SystemExit(f"--maps {spec!r}: expected test, train or generated:A-B")
+    return maps_for(spec, data_dir).maps
 
 
 def main(argv=None) -> int:
@@ -282,11 +319,21 @@ def main(argv=None) -> int:
                                  description="Planning-value figures of a predictor (issue 14).")
     ap.add_argument("--predictor", default="ensemble",
                     help="predictor name: ensemble, ensemble:DIR, ensemble_held_out, ...")
+    ap.add_argument("--maps", default="test",
+                    help="test (default), train, or generated:A-B (generated plans, seeds A..B-1)")
+    ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
     args = ap.parse_args(argv)
-    for rule, figs in planning_value(args.predictor).items():
-        print(f"stop rule {rule}:")
+    result = planning_value(args.predictor, parse_maps(args.maps))
+    for (rule, unc), figs in result.items():
+        print(f"stop rule {rule}, uncertainty {unc}:")
         for k, v in figs.items():
             print(f"  {k}: {v:.4g}")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(
+            {"command": "python -m mapexrl.planning_value " + " ".join(sys.argv[1:] if argv is None else argv),
+             "figures": {f"{rule}/{unc}": figs for (rule, unc), figs in result.items()}},
+            indent=1) + "\n")
     return 0
 
 

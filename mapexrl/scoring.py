@@ -5,9 +5,13 @@ For a frontier centre f with path length d(f) (metres, from the distance field):
 * **utility score**: cast ``n_beams`` beams of ``range_m`` from f on the observed map (unknown is
   transparent, occupied stops a beam) and count the distinct unknown cells they cross;
   divided by d(f), min-max normalised over the frontiers.
-* **prediction score**: probabilistic raycast from f on the predicted mean map; the ensemble
-  variance of the distinct cells the beams visit is summed, divided by d(f), min-max normalised.
-  Where a beam stops is ``ScoringConfig.prediction_stop_rule``:
+* **prediction score**: probabilistic raycast from f on the predicted mean map; an uncertainty
+  of the distinct cells the beams visit is summed, divided by d(f), min-max normalised. Which
+  uncertainty is ``ScoringConfig.prediction_uncertainty``: ``"total"`` (default, issue 14) the
+  total predictive variance p(1 - p) of the ensemble mean p on the cells unknown now
+  (:func:`total_variance`; for an ensemble of Bernoulli members it is the mean of the members'
+  own variances plus the variance across them), ``"variance"`` (SPEC, the paper) the variance
+  across the members only. Where a beam stops is ``ScoringConfig.prediction_stop_rule``:
 
   - ``"per_cell"`` (default, MapEx's rule, issue 14): at the first cell whose mean is
     >= ``stop_probability`` (0.8), as a LiDAR beam stops at a wall;
@@ -17,7 +21,8 @@ For a frontier centre f with path length d(f) (metres, from the distance field):
 
   In both the stopping cell is visited (its variance counts), a beam never starts from a centre
   whose mean is >= ``stop_probability``, and a diagonal step between two such cells stops it.
-* **MapEx score** (the MapEx baseline): the same variance sum divided by the *Euclidean*
+* **MapEx score** (the MapEx baseline): the same raycast's sum of the variance across the
+  members (whatever ``prediction_uncertainty`` says, as in MapEx) divided by the *Euclidean*
   distance (metres).
 
 Beams use the geometry of :mod:`mapexrl.lidar` (same stepping, same diagonal-squeeze rule, the
@@ -38,7 +43,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from .config import PREDICTION_STOP_RULES, ScoringConfig
+from .config import PREDICTION_STOP_RULES, PREDICTION_UNCERTAINTIES, ScoringConfig
 from .grid import OCCUPIED, UNKNOWN
 from .lidar import beam_directions, beam_steps
 from .lidar import beam_offset as _beam_offset  # renamed public in lidar; body unchanged
@@ -47,10 +52,10 @@ from .lidar import beam_offset as _beam_offset  # renamed public in lidar; body 
 @nb.njit(cache=True)
 def _raycast_scores(observed, mean, variance, centres, dr, dc, steps, stop_p, accumulate, stamp,
                     unknown_out, variance_out, visited_out):
-    """Per centre: distinct unknown cells visible on ``observed``, and the variance sum over
-    (and the number of, all / unknown on ``observed``) the distinct cells visited by the
-    probabilistic raycast on ``mean`` (``accumulate``: the summed-probability stop, else the
-    per-cell stop)."""
+    """Per centre: distinct unknown cells visible on ``observed``, and the sums of each field of
+    ``variance`` [F, H, W] over (and the number of, all / unknown on ``observed``) the distinct
+    cells visited by the probabilistic raycast on ``mean`` (``accumulate``: the
+    summed-probability stop, else the per-cell stop)."""
     H, W = observed.shape
     sid = stamp.max()
     for f in range(centres.shape[0]):
@@ -85,7 +90,10 @@ def _raycast_scores(observed, mean, variance, centres, dr, dc, steps, stop_p, ac
         # --- prediction: variance seen by the probabilistic raycast on the mean map
         sid += 1
         stamp[r0, c0] = sid
-        total = np.float64(variance[r0, c0])
+        n_fields = variance.shape[0]
+        total = np.zeros(n_fields)
+        for j in range(n_fields):
+            total[j] = variance[j, r0, c0]
         visited = 1
         visited_unknown = 1 if observed[r0, c0] == UNKNOWN else 0
         n_beams = dr.shape[0] if mean[r0, c0] < stop_p else 0
@@ -102,7 +110,8 @@ def _raycast_scores(observed, mean, variance, centres, dr, dc, steps, stop_p, ac
                     break
                 if stamp[r, c] != sid:
                     stamp[r, c] = sid
-                    total += variance[r, c]
+                    for j in range(n_fields):
+                        total[j] += variance[j, r, c]
                     visited += 1
                     if observed[r, c] == UNKNOWN:
                         visited_unknown += 1
@@ -114,7 +123,7 @@ def _raycast_scores(observed, mean, variance, centres, dr, dc, steps, stop_p, ac
                     break
                 pr = r
                 pc = c
-        variance_out[f] = total
+        variance_out[f, :] = total
         visited_out[f, 0] = visited
         visited_out[f, 1] = visited_unknown
     return sid
@@ -128,6 +137,7 @@ class FrontierRaycaster:
         if cfg.prediction_stop_rule not in PREDICTION_STOP_RULES:
             raise ValueError(f"unknown prediction_stop_rule {cfg.prediction_stop_rule!r}; "
                              f"known: {', '.join(PREDICTION_STOP_RULES)}")
+        check_uncertainty(cfg.prediction_uncertainty)
         self.shape = shape
         self.cfg = cfg
         self.dr, self.dc = beam_directions(cfg.n_beams)
@@ -136,28 +146,49 @@ class FrontierRaycaster:
 
     def visible(self, observed: np.ndarray, mean: np.ndarray, variance: np.ndarray,
                 centres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(visible unknown cells int64 [K], visible variance sum float64 [K])."""
+        """(visible unknown cells int64 [K], visible sum of ``variance`` float64 [K], or [K, F]
+        for F stacked fields [F, H, W])."""
         unknown, var, _ = self.raycast(observed, mean, variance, centres)
         return unknown, var
 
     def raycast(self, observed: np.ndarray, mean: np.ndarray, variance: np.ndarray,
                 centres: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(visible unknown cells int64 [K], visible variance sum float64 [K], distinct cells
-        visited by the probabilistic raycast int64 [K, 2]: all of them, its centre included,
-        and those unknown on ``observed``)."""
+        """(visible unknown cells int64 [K], sum of ``variance`` over the visited cells float64
+        [K] (or [K, F] when ``variance`` stacks F fields [F, H, W], all summed in one pass),
+        distinct cells visited by the probabilistic raycast int64 [K, 2]: all of them, its centre
+        included, and those unknown on ``observed``)."""
         centres = np.ascontiguousarray(np.asarray(centres, dtype=np.int64).reshape(-1, 2))
+        fields = np.ascontiguousarray(variance, dtype=np.float32)
+        stacked = fields.ndim == 3
+        fields = fields if stacked else fields[None]
         unknown = np.zeros(len(centres), dtype=np.int64)
-        var = np.zeros(len(centres), dtype=np.float64)
+        var = np.zeros((len(centres), fields.shape[0]), dtype=np.float64)
         visited = np.zeros((len(centres), 2), dtype=np.int64)
         if len(centres):
             sid = _raycast_scores(observed, np.ascontiguousarray(mean, dtype=np.float32),
-                                  np.ascontiguousarray(variance, dtype=np.float32), centres,
+                                  fields, centres,
                                   self.dr, self.dc, self.steps, self.cfg.stop_probability,
                                   self.cfg.prediction_stop_rule == "accumulate",
                                   self._stamp, unknown, var, visited)
             if sid > 2 ** 62:
                 self._stamp[:] = 0
-        return unknown, var, visited
+        return unknown, (var if stacked else var[:, 0]), visited
+
+
+def total_variance(observed: np.ndarray, mean: np.ndarray) -> np.ndarray:
+    """float32 [H, W]: the total predictive variance p(1 - p) of the ensemble mean ``mean`` on
+    the cells unknown on ``observed``, 0 on known cells (what ``prediction_uncertainty="total"``
+    sums)."""
+    p = np.asarray(mean, dtype=np.float32)
+    return np.where(observed == UNKNOWN, p * (1.0 - p), np.float32(0.0)).astype(np.float32)
+
+
+def check_uncertainty(name: str) -> str:
+    """``name`` if it is a known ``prediction_uncertainty``, else a ValueError naming them."""
+    if name not in PREDICTION_UNCERTAINTIES:
+        raise ValueError(f"unknown prediction_uncertainty {name!r}; "
+                         f"known: {', '.join(PREDICTION_UNCERTAINTIES)}")
+    return name
 
 
 def min_max(x: np.ndarray) -> np.ndarray:

@@ -40,7 +40,7 @@ from .metrics import IoUMetric, coverage
 from .planning import (DistanceField, approach_cells, astar, cost_map, distance_field,
                        follow_path, path_blocked, path_length, reachable_mask)
 from .predictors import Predictor
-from .scoring import FrontierRaycaster, min_max, select_top_n, TopN
+from .scoring import FrontierRaycaster, min_max, select_top_n, total_variance, TopN
 
 #: Why an episode ended.
 END_BUDGET, END_IOU, END_NO_FRONTIER = "budget", "iou", "no_frontier"
@@ -99,7 +99,9 @@ class Decision:
 
     @functools.cached_property
     def _visible(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.sim.raycaster.visible(self.observed, self.mean, self.variance, self.centres)
+        fields = np.stack([self.variance, total_variance(self.observed, self.mean)])
+        unknown, sums = self.sim.raycaster.visible(self.observed, self.mean, fields, self.centres)
+        return unknown, sums
 
     @property
     def visible_unknown(self) -> np.ndarray:
@@ -108,8 +110,22 @@ class Decision:
 
     @property
     def visible_variance(self) -> np.ndarray:
-        """float64 [K] variance summed over the probabilistic raycast from each centre."""
-        return self._visible[1]
+        """float64 [K] variance across the members summed over the probabilistic raycast from
+        each centre (MapEx's score)."""
+        return self._visible[1][:, 0]
+
+    @property
+    def visible_total_variance(self) -> np.ndarray:
+        """float64 [K] total predictive variance (:func:`~mapexrl.scoring.total_variance`)
+        summed over the same raycast."""
+        return self._visible[1][:, 1]
+
+    @property
+    def visible_uncertainty(self) -> np.ndarray:
+        """float64 [K] what the prediction score sums: ``cfg.scoring.prediction_uncertainty``."""
+        if self.sim.cfg.scoring.prediction_uncertainty == "variance":
+            return self.visible_variance
+        return self.visible_total_variance
 
     def _normalised(self, raw: np.ndarray, dist_m: np.ndarray) -> np.ndarray:
         out = np.zeros(len(self))
@@ -125,7 +141,7 @@ class Decision:
     @functools.cached_property
     def prediction(self) -> np.ndarray:
         """float64 [K] prediction score (min-max over candidates; 0 for non-candidates)."""
-        return self._normalised(self.visible_variance, self.path_m)
+        return self._normalised(self.visible_uncertainty, self.path_m)
 
     @functools.cached_property
     def mapex_score(self) -> np.ndarray:

@@ -122,7 +122,7 @@ def test_figures_from_hand_made_samples():
 
     def sample(pred, util, visited, truth, p):
         return pv.DecisionSample("m", 0, 0, gain, np.asarray(util, float),
-                                 {"per_cell": np.asarray(pred, float)},
+                                 {("per_cell", "total"): np.asarray(pred, float)},
                                  {"per_cell": np.stack([visited, np.asarray(visited) // 5], 1)},
                                  np.stack([truth, np.asarray(truth) // 10], 1), p)
 
@@ -150,17 +150,23 @@ def test_protocol_on_a_small_map(small_map):
     assert samples
     for s in samples:
         assert s.decision % 3 == 0 and len(s.gain) >= 4
-        assert set(s.prediction) == {"per_cell", "accumulate"}
+        assert set(s.prediction) == {(r, u) for r in ("per_cell", "accumulate")
+                                     for u in ("total", "variance")}
         # the per-cell beam never stops earlier than the accumulating one
         assert (s.visited["per_cell"] >= s.visited["accumulate"]).all()
         assert (s.truly_visible[:, 0] >= 1).all() and (s.truly_visible[:, 0] >= s.truly_visible[:, 1]).all()
     for i in (0, 1):
         assert sum(s.start_index == i for s in samples) <= 8
     # a name, a factory and an instance give the same figures
-    by_instance = {r: pv.figures(samples, r, cfg) for r in cfg.stop_rules}
+    by_instance = {(r, u): pv.figures(samples, r, cfg, u) for r in cfg.stop_rules
+                   for u in cfg.uncertainties}
     by_factory = pv.collect(fixed_test_double, [m], starts, pv=cfg, progress=False)
-    assert {r: pv.figures(by_factory, r, cfg) for r in cfg.stop_rules} == by_instance
-    f = by_instance["per_cell"]
+    assert {(r, u): pv.figures(by_factory, r, cfg, u) for r in cfg.stop_rules
+            for u in cfg.uncertainties} == by_instance
+    # the two uncertainties are different scores of the same decisions
+    assert any(not np.array_equal(s.prediction["per_cell", "total"], s.prediction["per_cell", "variance"])
+               for s in samples)
+    f = by_instance["per_cell", "total"]
     assert -1 <= f["frontier_rank_rho_prediction"] <= 1 and -1 <= f["frontier_rank_rho_utility"] <= 1
     assert 0 <= f["frontier_rank_top1_prediction"] <= 1 and f["prediction_visible_ratio"] > 0
     # the oracle predicts nothing wrong, so no decision has a gain to rank
@@ -168,3 +174,10 @@ def test_protocol_on_a_small_map(small_map):
                         Config(episode=EpisodeConfig(iou_stop=1.01)), cfg, progress=False)
     assert oracle and all((s.gain == 0).all() for s in oracle)
     assert math.isnan(pv.figures(oracle, "per_cell", cfg)["frontier_rank_rho_prediction"])
+
+
+def test_variant_suffixes():
+    assert pv.variant_suffix("per_cell", "total") == ""
+    assert pv.variant_suffix("per_cell", "variance") == "_variance"
+    assert pv.variant_suffix("accumulate", "total") == "_accumulate"
+    assert pv.variant_suffix("accumulate", "variance") == "_accumulate_variance"

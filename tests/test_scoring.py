@@ -4,7 +4,7 @@ import pytest
 from mapexrl import reference
 from mapexrl.config import ScoringConfig
 from mapexrl.grid import FREE, OCCUPIED, UNKNOWN
-from mapexrl.scoring import FrontierRaycaster, min_max, select_top_n
+from mapexrl.scoring import FrontierRaycaster, min_max, select_top_n, total_variance
 from tests.conftest import random_observed, random_walls
 
 
@@ -36,6 +36,22 @@ def test_raycasts_match_reference(seed, rule):
     # the stamp buffer carries over calls: a second call gives the same numbers
     u2, v2 = rc.visible(obs, mean, var, centres)
     assert np.array_equal(unknown, u2) and np.array_equal(visible_var, v2)
+    # stacked fields are summed in one pass, each as if alone
+    total = total_variance(obs, mean)
+    u3, sums = rc.visible(obs, mean, np.stack([var, total]), centres)
+    assert sums.shape == (len(centres), 2) and np.array_equal(u3, unknown)
+    assert np.array_equal(sums[:, 0], visible_var)
+    for k, f in enumerate(centres):
+        assert sums[k, 1] == pytest.approx(
+            reference.visible_variance(mean, total, f, rc.dr, rc.dc, rc.steps, 0.8, rule), rel=1e-9)
+
+
+def test_total_variance():
+    obs = np.array([[UNKNOWN, UNKNOWN, FREE, OCCUPIED]], np.float32)
+    mean = np.array([[0.5, 0.1, 0.3, 1.0]], np.float32)
+    assert np.allclose(total_variance(obs, mean), [[0.25, 0.09, 0.0, 0.0]])
+    with pytest.raises(ValueError, match="prediction_uncertainty"):
+        FrontierRaycaster(obs.shape, ScoringConfig(prediction_uncertainty="entropy"))
 
 
 def test_hand_built_raycast():

@@ -142,3 +142,28 @@ def test_robot_stays_in_the_building(planner):
     assert not out_pose and not out_goal
     assert (observed[ext] == 0).sum() > 100          # the outside is seen ...
     assert (poses[:, 1] > 55).any()                  # ... and the other room explored
+
+
+def test_prediction_score_sums_the_configured_uncertainty():
+    """Default: the total predictive variance p(1 - p) of the mean; "variance": the variance
+    across the members (the paper's score). MapEx's score sums the latter either way."""
+    m, start = corridor_map()
+    var = np.zeros(m.shape, np.float32)
+    var[39:59, 170:] = 0.25                       # variance only far down the corridor
+    mean = np.full(m.shape, 0.3, np.float32)      # p(1 - p) = 0.21 on every unknown cell
+    decisions = {}
+    for unc in ("total", "variance"):
+        cfg = Config(lidar=LidarConfig(range_m=8.0))
+        cfg = dataclasses.replace(cfg, scoring=dataclasses.replace(cfg.scoring,
+                                                                   prediction_uncertainty=unc))
+        sim = Simulator(m, FixedPredictor(mean, var), cfg)
+        sim.reset(start)
+        decisions[unc] = sim.decide()
+    t, v = decisions["total"], decisions["variance"]
+    c = t.candidate
+    assert not np.allclose(t.visible_total_variance[c], t.visible_variance[c])
+    assert np.array_equal(t.visible_uncertainty, t.visible_total_variance)
+    assert np.array_equal(v.visible_uncertainty, v.visible_variance)
+    assert np.array_equal(t.mapex_score, v.mapex_score)
+    assert not np.allclose(t.prediction[c], v.prediction[c])
+    assert np.allclose(t.prediction[c], t._normalised(t.visible_total_variance, t.path_m)[c])
