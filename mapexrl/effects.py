@@ -35,6 +35,11 @@ EFFECTS = [
      "summed mean reaches 0.8. Maps 4 and 5 have no exterior, so there 0665d2e runs the base "
      "code, whose episodes equal the committed ones (effects/exterior_before/source.txt): those "
      "are the baseline. Map 3 was not rerun with the stop rule (time)"),
+    ("Prediction score sums the total predictive variance (issue 14)",
+     ["effects/total_variance_before"], ["evaluation/ensemble"],
+     "8edf038 -> 89ecdcc: the prediction score sums p(1 - p) of the ensemble mean instead of the "
+     "variance across the members; the methods that read it (the prediction rule, the Random Policy, MapExRL, "
+     "MapExRL+, whose policies were trained with the old sum), all 75 starts"),
 ]
 
 

@@ -181,3 +181,11 @@ def test_variant_suffixes():
     assert pv.variant_suffix("per_cell", "variance") == "_variance"
     assert pv.variant_suffix("accumulate", "total") == "_accumulate"
     assert pv.variant_suffix("accumulate", "variance") == "_accumulate_variance"
+
+
+def test_parse_maps_for_validation_sets():
+    maps_ = pv.parse_maps("generated:71000-71001")
+    assert [m.map_id for m in maps_] == ["gen_71000"]
+    for bad in ("generated:5", "generated:9-3", "val"):
+        with pytest.raises(SystemExit, match="--maps"):
+            pv.parse_maps(bad)
