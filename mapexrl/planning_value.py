@@ -61,7 +61,7 @@ from .predictors import Predictor
 from .registry import make_predictor
 from .scoring import FrontierRaycaster, total_variance
 from .simulator import Decision, Simulator
-from .sources import maps_for
+from .sources import generated_map, maps_for
 from .progress import tqdm
 
 PredictorSpec = Union[str, Predictor, Callable[[Map], Predictor]]
@@ -300,7 +300,6 @@ def variant_suffix(rule: str, uncertainty: str) -> str:
 def parse_maps(spec: str, data_dir=None) -> list[Map]:
     """The maps of ``--maps``: a split (``test``, ``train``) or generated plans by seed,
     ``generated:A-B`` (seeds A..B-1), for choosing a score on maps that are not test maps."""
-    from .sources import generated_map
     if spec.startswith("generated:"):
         try:
             a, b = (int(x) for x in spec.split(":", 1)[1].split("-"))

@@ -108,3 +108,12 @@ def leaky_map():
     valid[11:50, 11:55] = 1
     valid[11:50, 56:100] = 2
     return Map("leaky", walls, valid, walls | (valid > 0)), (30, 30), opening
+
+
+def informative_double(m):
+    """``fixed_test_double`` with a mean that carries the same smooth field (0 to 0.45: no
+    predicted wall, no beam stopped), so that the default prediction score (the total predictive
+    variance p(1 - p), which is 0 where the mean is 0) has something to rank too."""
+    from mapexrl.predictors import FixedPredictor, fixed_test_double
+    d = fixed_test_double(m)
+    return FixedPredictor(d.variance / max(float(d.variance.max()), 1e-12) * 0.45, d.variance)

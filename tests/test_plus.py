@@ -23,6 +23,7 @@ from mapexrl.rl.slots import (DISTANCE_CLIP, SLOT_FEATURES, SLOTS, plus_observat
                               potential, union_slots)
 from mapexrl.simulator import Simulator
 from mapexrl.sources import GENERATED_SEEDS
+from tests.conftest import informative_double
 
 REPO = Path(__file__).resolve().parents[1]
 SMALL_NET = dict(map_features=16, hidden=(32, 32))
@@ -206,7 +207,8 @@ def test_pretraining_clones_the_rule(small_map, algorithm):
     cfg = tiny_cfg(algorithm=algorithm)
     learner = plus.LEARNERS[algorithm](cfg)
     buf = plus.ReplayBuffer(200, 10)
-    sim = Simulator(small_map, fixed_test_double(small_map))
+    # the prediction score must rank something: the plain double's mean is 0, so its p(1 - p) is 0
+    sim = Simulator(small_map, informative_double(small_map))
     rng = np.random.default_rng(0)
 
     def choose(obs, slots, decision):

@@ -18,6 +18,7 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import fields, replace
 from pathlib import Path
 
 import pandas as pd
@@ -30,6 +31,8 @@ from ..starts import load_eval_starts
 from ..tables import COMBINED, df_to_markdown, map_label, mean_ci, summarise
 from .ensemble import EnsemblePredictor, train_ensemble
 from .finetune import MEMBERS, finetune_ensemble
+from .model import ModelConfig
+from .train import PROFILES as TRAIN_PROFILES, TrainConfig
 from .figures import quality_curves
 from .quality import evaluate_quality, quality_table, test_snapshots
 
@@ -96,11 +99,13 @@ def summary(results=REPO_ROOT / "results") -> str:
 
 
 def train_held_out(main_weights: Path, out: Path, building: str, profile: str = "paper",
-                   maps_=None) -> Path:
+                   maps_=None, threads: int | None = None) -> Path:
     """Train (or resume) the ensemble without ``building`` with the main ensemble's recipe: the
-    compact U-Net's three members, or for the building-scale predictor (``arch`` ``ffc_unet``)
+    compact U-Net's three members with the training config its manifest records (loss
+    weighting, steps, crop...), or for the building-scale predictor (``arch`` ``ffc_unet``)
     one member fine-tuned from the shared pretrained trunk (it never saw a KTH map).
-    ``maps_``: the training maps (default: the KTH training split)."""
+    ``maps_``: the training maps (default: the KTH training split); ``threads``: torch threads
+    (default: the recipe's)."""
     manifest = json.loads((Path(main_weights) / "manifest.json").read_text())
     if manifest.get("arch") == "ffc_unet":
         trunk = Path(main_weights) / "trunk"
@@ -109,7 +114,23 @@ def train_held_out(main_weights: Path, out: Path, building: str, profile: str = 
         if done is None:
             raise RuntimeError(f"{out}: fine-tuning stopped early; rerun to continue")
         return done
-    return train_ensemble(out, profile=profile, seed=0, held_out_building=building)
+    train_cfg = recipe_of(manifest, profile)
+    if threads is not None:
+        train_cfg = replace(train_cfg, threads=threads)
+    return train_ensemble(out, profile=profile, seed=manifest.get("seed", 0),
+                          held_out_building=building, train_cfg=train_cfg,
+                          model_cfg=ModelConfig(**{k: tuple(v) if isinstance(v, list) else v
+                                                   for k, v in manifest["model"].items()}))
+
+
+def recipe_of(manifest: dict, profile: str = "paper") -> TrainConfig:
+    """The members' training config recorded in a compact ensemble's manifest (the profile's
+    default where an older manifest has none); its ``seed`` is the ensemble's base seed, which
+    :func:`.ensemble.train_ensemble` turns into one seed per member."""
+    if "train" not in manifest:
+        return TRAIN_PROFILES[profile]
+    known = {f.name for f in fields(TrainConfig)}
+    return TrainConfig(**{k: v for k, v in manifest["train"].items() if k in known})
 
 
 def main(argv=None) -> int:
@@ -125,6 +146,8 @@ def main(argv=None) -> int:
                     help="folder of the held-out ensembles, one sub-folder per building")
     ap.add_argument("--results", default=str(REPO_ROOT / "results" / "predictor"),
                     help="folder for held_out_<building>.{csv,md}")
+    ap.add_argument("--threads", type=int, default=None,
+                    help="torch threads for --train (default: the main ensemble's recipe)")
     args = ap.parse_args(argv)
     if args.summary:
         try:
@@ -137,7 +160,7 @@ def main(argv=None) -> int:
         ap.error("give --building B (one of " + ", ".join(test_buildings()) + ") or --summary")
     main_weights, weights = Path(args.weights), Path(args.held_out_root) / args.building
     if args.train:
-        train_held_out(main_weights, weights, args.building)
+        train_held_out(main_weights, weights, args.building, threads=args.threads)
     test = [m for m in maps_for("test").maps if building_of(m.map_id) == args.building]
     if not test:
         print(f"error: no test map in building {args.building}", file=sys.stderr)

@@ -1,0 +1,33 @@
+import json
+
+import pytest
+
+from mapexrl.prediction import held_out, variant
+from mapexrl.prediction.train import PROFILES, TrainConfig
+
+
+def test_variant_config_changes_only_what_is_given():
+    cfg = variant.variant_config(pos_weight=1.0, threads=1)
+    assert cfg.pos_weight == 1.0 and cfg.threads == 1
+    assert cfg.steps == PROFILES["paper"].steps and cfg.crop == PROFILES["paper"].crop
+    with pytest.raises(ValueError, match="pos_weight 0"):
+        variant.variant_config(pos_weight=0.0)
+
+
+def test_bad_member_indices_are_named(tmp_path):
+    with pytest.raises(ValueError, match=r"member indices \[3\]"):
+        variant.train_variant(tmp_path, TrainConfig(), members=[0, 3])
+
+
+def test_cli_rejects_bad_members(capsys):
+    with pytest.raises(SystemExit):
+        variant.main(["--out", "x", "--members", "a,b"])
+    assert "--members" in capsys.readouterr().err
+
+
+def test_held_out_twins_take_the_recipe_of_the_manifest():
+    main = json.loads((held_out.REPO_ROOT / "weights" / "predictor" / "manifest.json").read_text())
+    assert held_out.recipe_of(main) == TrainConfig(**main["train"])
+    changed = {**main, "train": {**main["train"], "pos_weight": 1.0, "unknown_key": 3}}
+    assert held_out.recipe_of(changed).pos_weight == 1.0
+    assert held_out.recipe_of({"model": {}}) == PROFILES["paper"]
