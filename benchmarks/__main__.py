@@ -28,7 +28,9 @@ SUITES = {"core": core.run, "simulator": simulator.run, "evaluation": evaluation
           "predictor_ffc_quality": predictor_ffc.run_quality,
           "predictor_ffc_held_out": predictor_ffc.run_held_out,
           "planning_value_ffc": planning_value.run_ffc,
-          "planning_value_ffc_held_out": planning_value.run_ffc_held_out}
+          "planning_value_ffc_held_out": planning_value.run_ffc_held_out,
+          "predictor_unweighted": predictor.run_unweighted,
+          "planning_value_unweighted": planning_value.run_unweighted}
 
 
 def main(argv=None) -> int:

@@ -93,3 +93,13 @@ def run_ffc_held_out(quick: bool = False) -> dict:
             loaded[b] = EnsemblePredictor(root / b, device="cpu", threads=2)
         return loaded[b]
     return scored(factory, suffix="_ffc_held_out", quick=quick)
+
+
+def run_unweighted(quick: bool = False) -> dict:
+    """The compact recipe with pos_weight 1 (``weights/predictor_unweighted``), suffix
+    ``_unweighted``."""
+    from .predictor import UNWEIGHTED_WEIGHTS
+    if not (UNWEIGHTED_WEIGHTS / "manifest.json").exists():
+        print(f"(no ensemble in {UNWEIGHTED_WEIGHTS}: skipped)")
+        return {}
+    return scored(f"ensemble:{UNWEIGHTED_WEIGHTS}", suffix="_unweighted", quick=quick)

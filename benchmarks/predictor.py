@@ -89,10 +89,7 @@ def run(quick: bool = False, weights_dir=DEFAULT_WEIGHTS, prefix: str = "predict
         out[f"{prefix}_train_time_min"] = fig(manifest["train_time_s"] / 60, "min (recorded at training)",
                                               "<= 60 min" if manifest["profile"] == "paper" else "<= 3 min")
         out[f"{prefix}_snapshots"] = fig(manifest["n_snapshots"], "snapshots")
-    test = maps_for("test").maps
-    snaps = quality.test_snapshots(test, evaluation.load_eval_starts(test), n_starts=1 if quick else 3)
-    q = quality.evaluate_quality(test, snaps, {"ensemble": ens})
-    out.update(quality_figures(q, "ensemble", prefix))
+    out.update(test_quality(ens, prefix, quick))
     if prefix == "predictor":
         # the quick profile from scratch: data generation (empty cache) and three members
         import tempfile
@@ -102,3 +99,26 @@ def run(quick: bool = False, weights_dir=DEFAULT_WEIGHTS, prefix: str = "predict
             train_ensemble(f"{tmp}/w", profile="quick", cache_dir=f"{tmp}/cache", progress=False)
             out["predictor_quick_profile_total_s"] = fig(time.perf_counter() - t, "s", "<= 180 s")
     return out
+
+
+def test_quality(ens, prefix: str, quick: bool = False) -> dict:
+    """The quality figures of ``ens`` on the test snapshots, named ``<prefix>_...``."""
+    test = maps_for("test").maps
+    snaps = quality.test_snapshots(test, evaluation.load_eval_starts(test), n_starts=1 if quick else 3)
+    q = quality.evaluate_quality(test, snaps, {"ensemble": ens})
+    return quality_figures(q, "ensemble", prefix)
+
+
+#: the compact recipe with pos_weight 1 (issue 14): ``python -m mapexrl.prediction.variant --out
+#: weights/predictor_unweighted --pos-weight 1 --threads 1``
+UNWEIGHTED_WEIGHTS = DEFAULT_WEIGHTS.parent / "predictor_unweighted"
+
+
+def run_unweighted(quick: bool = False) -> dict:
+    """Quality of the unweighted variant on the test maps, prefix ``predictor_unweighted``. Not
+    timed: it is the main ensemble's network, so its call time is ``predictor_ensemble_call_ms``."""
+    if not (UNWEIGHTED_WEIGHTS / "manifest.json").exists():
+        print(f"(no ensemble in {UNWEIGHTED_WEIGHTS}: skipped)")
+        return {}
+    return test_quality(EnsemblePredictor(UNWEIGHTED_WEIGHTS, device="cpu", threads=2),
+                        "predictor_unweighted", quick)

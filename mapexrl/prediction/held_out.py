@@ -179,7 +179,10 @@ def main(argv=None) -> int:
     (out / f"held_out_{args.building}.command.txt").write_text(
         "python -m mapexrl.prediction.held_out " + " ".join(argv if argv is not None else sys.argv[1:])
         + f"\nwall time {time.perf_counter() - t:.1f} s\n")
-    quality_curves(q, REPO_ROOT / "figures" / f"predictor_held_out_{args.building}.png")
+    # the main ensemble's figure goes to figures/; another ensemble's beside its results
+    default_results = Path(args.results).resolve() == (REPO_ROOT / "results" / "predictor").resolve()
+    quality_curves(q, (REPO_ROOT / "figures" / f"predictor_held_out_{args.building}.png")
+                   if default_results else out / f"held_out_{args.building}.png")
     print(df_to_markdown(table))
     return 0
 
