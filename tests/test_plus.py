@@ -274,7 +274,7 @@ def test_interrupted_run_resumes_to_the_same_result(tmp_path, algorithm):
     assert run_a["decisions"] >= 36 and len(run_a["validations"]) >= 1
     v = run_a["validations"][0]
     for key in ("critic_actor_agreement", "q_utility_spearman", "q_sensitivity_hard",
-                "q_sensitivity_soft", "rule_agreement", "minus_rule"):
+                "q_sensitivity_soft", "rule_agreement", "minus_rule", "minus_rule_ci95"):
         assert key in v
     assert v["q_sensitivity_hard"] == 0.0
     log = [json.loads(x) for x in (tmp_path / "a" / "train_log.jsonl").read_text().splitlines()]
@@ -392,3 +392,15 @@ def test_cli_train_runs_the_successors(tmp_path, monkeypatch, capsys):
     assert cli.main(["train", "mapexrl_plus"]) == 0 and seen["cfg"] == replace(plus.PROFILES["full"], seed=0)
     assert cli.main(["train", "mapexrl_plus", "--reward-scale", "2"]) == 2
     assert "options of the paper's SAC" in capsys.readouterr().err
+
+
+def test_paired_gap_of_two_validations():
+    rows = [{"map": "a", "start": [1, 2], "reward": 10.0}, {"map": "b", "start": [3, 4], "reward": 4.0},
+            {"map": "a", "start": [5, 6], "reward": 7.0}]
+    rule = [{"map": "a", "start": [5, 6], "reward": 5.0}, {"map": "a", "start": [1, 2], "reward": 6.0},
+            {"map": "b", "start": [3, 4], "reward": 4.0}]
+    mean, half = plus.paired_gap(rows, rule)       # differences 4, 0, 2 (paired by start)
+    assert mean == pytest.approx(2.0)
+    assert half == pytest.approx(4.303 * 2.0 / 3 ** 0.5, rel=1e-3)  # t(0.975, 2) x sd / sqrt(n)
+    with pytest.raises(ValueError, match="different starts"):
+        plus.paired_gap(rows[:2], rule)

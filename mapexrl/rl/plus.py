@@ -52,6 +52,7 @@ from ..registry import predictor_factory
 from ..simulator import Simulator
 from ..sources import GENERATED_SEEDS, generated_map
 from ..starts import draw_eval_starts
+from ..tables import mean_ci
 from .plus_learners import LEARNERS, DQNLearner, SACLearner, net_kwargs  # noqa: F401 (re-exported)
 from .plus_nets import as_batch
 from .replay import ReplayBuffer
@@ -280,6 +281,18 @@ def validate(learner, sims: dict, starts: dict, use_prediction: bool, cfg: PlusC
     return out
 
 
+def paired_gap(rows: list[dict], rule_rows: list[dict]) -> tuple[float, float]:
+    """Mean and 95 % t half-width of the per-start reward differences policy - rule between two
+    validations of the same starts (``validate``'s ``episodes``): whether a validation's lead
+    over the rule is more than the spread of a few episodes."""
+    rule = {(r["map"], tuple(r["start"])): r["reward"] for r in rule_rows}
+    keys = [(r["map"], tuple(r["start"])) for r in rows]
+    if set(keys) != set(rule):
+        raise ValueError("the two validations ran different starts")
+    mean, half, _ = mean_ci([r["reward"] - rule[k] for r, k in zip(rows, keys)])
+    return mean, half
+
+
 # --- checkpoints -----------------------------------------------------------------------------
 def _atomic_torch_save(obj, path: Path) -> None:
     tmp = path.with_name(path.name + ".tmp")
@@ -451,6 +464,7 @@ def train_plus(variant: str, out_dir: str | Path | None = None, cfg: PlusConfig 
             v = validate(learner, val_sims, val_starts, use_prediction, cfg)
             v["decisions"] = state.decisions
             v["minus_rule"] = v["mean_reward"] - state.rule_validation["mean_reward"]
+            v["minus_rule_ci95"] = paired_gap(v["episodes"], state.rule_validation["episodes"])[1]
             state.validations.append({k: x for k, x in v.items() if k != "episodes"})
             _log(log_path, {"event": "validation", **v}, state.episodes)
             best = v["mean_reward"] > state.best_reward

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 COLUMNS = [("decisions", "decisions", "{:d}"), ("mean_reward", "reward", "{:.1f}"),
-           ("minus_rule", "− rule", "{:+.1f}"),
+           ("minus_rule", "− rule", "{:+.1f}"), ("minus_rule_ci95", "± (95 %, paired)", "{:.1f}"),
            ("critic_actor_agreement", "critic best = actor", "{:.2f}"),
            ("rule_agreement", "actor = rule", "{:.2f}"),
            ("q_utility_spearman", "Spearman(Q, utility)", "{:.2f}"),
@@ -36,7 +36,9 @@ def run_table(run_dir: Path) -> str:
     lines = ["| " + " | ".join(c[1] for c in COLUMNS) + " |",
              "|" + "---|" * len(COLUMNS)]
     for v in run.get("validations", []):
-        lines.append("| " + " | ".join(fmt.format(v[k]) for k, _, fmt in COLUMNS) + " |")
+        # runs logged before a column existed show a dash there
+        lines.append("| " + " | ".join(fmt.format(v[k]) if k in v else "–"
+                                       for k, _, fmt in COLUMNS) + " |")
     return head + "\n" + "\n".join(lines) + "\n"
 
 
