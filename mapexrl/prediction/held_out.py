@@ -31,7 +31,7 @@ from ..starts import load_eval_starts
 from ..tables import COMBINED, df_to_markdown, map_label, mean_ci, summarise
 from .ensemble import EnsemblePredictor, train_ensemble
 from .finetune import MEMBERS, finetune_ensemble
-from .model import ModelConfig
+from .model import network_from_config
 from .train import PROFILES as TRAIN_PROFILES, TrainConfig
 from .figures import quality_curves
 from .quality import evaluate_quality, quality_table, test_snapshots
@@ -119,8 +119,7 @@ def train_held_out(main_weights: Path, out: Path, building: str, profile: str = 
         train_cfg = replace(train_cfg, threads=threads)
     return train_ensemble(out, profile=profile, seed=manifest.get("seed", 0),
                           held_out_building=building, train_cfg=train_cfg,
-                          model_cfg=ModelConfig(**{k: tuple(v) if isinstance(v, list) else v
-                                                   for k, v in manifest["model"].items()}))
+                          model_cfg=network_from_config(manifest["model"]).cfg)
 
 
 def recipe_of(manifest: dict, profile: str = "paper") -> TrainConfig:
