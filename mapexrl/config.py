@@ -90,8 +90,10 @@ class MetricConfig:
 
     dilation_cells: int = 5
     """Square dilation kernel (cells) applied to the prediction and the ground truth: 50 cm."""
-    occupied_threshold: float = 0.5
-    """Predicted mean >= this counts as occupied."""
+    occupied_threshold: float | None = None
+    """Predicted mean >= this counts as occupied; None (the default): the predictor's own
+    threshold (``Predictor.wall_threshold``: 0.5, or the calibrated one a predictor's manifest
+    records, :mod:`mapexrl.prediction.calibrate`)."""
 
 
 #: Values of ``ScoringConfig.prediction_stop_rule``.

@@ -1,6 +1,6 @@
 """The paper's predicted-map IoU (SPEC section 5) and coverage.
 
-P = predicted binary occupied map (mean >= 0.5), G = ground-truth walls, O = observed map.
+P = predicted binary occupied map (mean >= the predictor's wall threshold, 0.5 by default), G = ground-truth walls, O = observed map.
 P_m = P where O is unknown, O's occupancy elsewhere. P_c = P_m without the predicted walls
 outside the building (outside = valid_space == 0 and not a wall of G). P_d, G_d = 5x5 square
 binary dilations (50 cm) of P_m and G (cells beyond the image border count as empty).
@@ -94,14 +94,20 @@ class IoUMetric:
         ground_truth: bool [H, W] walls.
         valid_space: room labels (> 0 inside a room) or a bool room mask.
         cfg: dilation size and occupancy threshold.
+        wall_threshold: the predictor's threshold (``Predictor.wall_threshold``), used unless
+            ``cfg.occupied_threshold`` is set: a probability map counts mean >= it as a wall.
     """
 
     def __init__(self, ground_truth: np.ndarray, valid_space: np.ndarray,
-                 cfg: MetricConfig = MetricConfig()):
+                 cfg: MetricConfig = MetricConfig(), wall_threshold: float = 0.5):
         if ground_truth.shape != valid_space.shape:
             raise ValueError(f"ground truth {ground_truth.shape} and valid space "
                              f"{valid_space.shape} differ in shape")
         self.cfg = cfg
+        self.threshold = float(cfg.occupied_threshold if cfg.occupied_threshold is not None
+                               else wall_threshold)
+        if not 0.0 < self.threshold < 1.0:
+            raise ValueError(f"wall threshold {self.threshold}: expected a probability in (0, 1)")
         self.ground_truth = np.ascontiguousarray(ground_truth, dtype=np.bool_)
         self.valid = np.ascontiguousarray(valid_space > 0)
         self.ground_truth_dilated = dilate(self.ground_truth, cfg.dilation_cells)
@@ -116,7 +122,7 @@ class IoUMetric:
         if predicted.dtype == np.bool_:
             pred_occ = predicted
         else:
-            pred_occ = predicted >= self.cfg.occupied_threshold
+            pred_occ = predicted >= self.threshold
         tp, fp, fn = _iou_counts(np.ascontiguousarray(pred_occ),
                                  np.ascontiguousarray(observed, dtype=np.float32),
                                  self.ground_truth, self.ground_truth_dilated, self.valid,

@@ -118,7 +118,7 @@ def wrong_cells(mean: np.ndarray, observed: np.ndarray, metric: IoUMetric) -> np
     in a room with no true wall within it (FP). P_m as the metric builds it (observed cells take
     their observed value)."""
     unknown = observed == UNKNOWN
-    p_m = np.where(unknown, mean >= metric.cfg.occupied_threshold, observed == OCCUPIED)
+    p_m = np.where(unknown, mean >= metric.threshold, observed == OCCUPIED)
     p_d = dilate(p_m, metric.cfg.dilation_cells)
     g = metric.ground_truth
     return (g & ~p_d) | (~g & p_m & metric.valid & ~metric.ground_truth_dilated)

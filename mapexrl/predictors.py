@@ -28,6 +28,8 @@ class Predictor(ABC):
 
     #: short name used in result tables
     name: str = "predictor"
+    #: the binary predicted map of the IoU (SPEC section 5) counts mean >= this as a wall
+    wall_threshold: float = 0.5
 
     @abstractmethod
     def predict(self, observed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -40,7 +42,7 @@ class Predictor(ABC):
 class ObservedOnlyPredictor(Predictor):
     """No prediction: unknown cells are taken as free (mean 0), variance 0 everywhere.
 
-    Unknown is mapped to 0 rather than 0.5 so that the binary prediction (mean >= 0.5) does not
+    Unknown is mapped to 0 rather than 0.5 so that the binary prediction (mean >= ``wall_threshold``) does not
     turn every unknown cell into a wall.
     """
 

@@ -212,7 +212,8 @@ class Simulator:
         self.predictor = predictor
         self.cfg = cfg
         self.lidar = Lidar(m.shape, cfg.lidar, cfg.grid)
-        self.metric = IoUMetric(m.ground_truth, m.valid_space, cfg.metric)
+        self.metric = IoUMetric(m.ground_truth, m.valid_space, cfg.metric,
+                                predictor.wall_threshold)
         self.raycaster = FrontierRaycaster(m.shape, cfg.scoring, m.resolution_m)
         self.observed = new_observed_map(m.shape)
         exterior = m.exterior

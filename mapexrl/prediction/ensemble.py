@@ -39,8 +39,15 @@ def default_device() -> torch.device:
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
 
+#: the wall threshold a new ensemble of a profile records in its manifest (the probability at which
+#: its mean is binarised for the IoU), as chosen on validation maps by :mod:`.calibrate`
+#: (``results/predictor/wall_threshold.md``); 0.5 for a profile not listed
+WALL_THRESHOLDS = {"paper": 0.35}
+
+
 class EnsemblePredictor(Predictor):
-    """Mean and variance of the members' wall probabilities.
+    """Mean and variance of the members' wall probabilities; ``wall_threshold`` from the manifest
+    (0.5 where it records none).
 
     Args:
         weights_dir: folder with ``manifest.json`` and the members' weights.
@@ -63,6 +70,10 @@ class EnsemblePredictor(Predictor):
                 f"notebooks/01_train_predictor.ipynb (or mapexrl.prediction.ensemble."
                 f"train_ensemble), or point weights_dir at a folder that has them.")
         self.manifest = json.loads(manifest_path.read_text())
+        self.wall_threshold = float(self.manifest.get("wall_threshold", 0.5))
+        if not 0.0 < self.wall_threshold < 1.0:
+            raise ValueError(f"{manifest_path}: wall_threshold {self.wall_threshold} is not a "
+                             f"probability in (0, 1)")
         self.device = torch.device(device) if device else default_device()
         if threads is not None:
             torch.set_num_threads(threads)
@@ -141,10 +152,12 @@ def train_ensemble(out_dir: str | Path = DEFAULT_WEIGHTS, profile: str = "paper"
                    held_out_building: str | None = None, data_dir=None, n_members: int = 3,
                    train_cfg: TrainConfig | None = None, model_cfg: ModelConfig = ModelConfig(),
                    data_cfg: DataConfig | None = None, progress: bool = True,
-                   generated_seeds=None, cache_dir: str | Path | None = None) -> Path:
+                   generated_seeds=None, cache_dir: str | Path | None = None,
+                   wall_threshold: float | None = None) -> Path:
     """Build (or load from the cache) the training snapshots, train the members, write the
     manifest. Resumable: finished members are kept, a member in progress resumes from its
-    checkpoint. Returns the weights folder."""
+    checkpoint. ``wall_threshold``: what the manifest records (default: the profile's,
+    :data:`WALL_THRESHOLDS`). Returns the weights folder."""
     out = Path(out_dir)
     manifest_path = out / "manifest.json"
     if manifest_path.exists() and all((out / m["dir"] / "weights.pt").exists()
@@ -172,6 +185,8 @@ def train_ensemble(out_dir: str | Path = DEFAULT_WEIGHTS, profile: str = "paper"
                         "generated_seeds": list(st.generated)})
     manifest = {"model": model_cfg.to_dict(), "train": asdict(train_cfg), "data": asdict(data_cfg),
                 "profile": profile, "seed": seed, "held_out_building": held_out_building,
+                "wall_threshold": (wall_threshold if wall_threshold is not None
+                                   else WALL_THRESHOLDS.get(profile, 0.5)),
                 "kth": kth, "members": members,
                 "n_snapshots": int(sum(len(d.inputs) for d in data.values())),
                 "data_time_s": round(data_time, 1), "train_time_s": round(time.perf_counter() - t1, 1)}

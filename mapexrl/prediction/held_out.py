@@ -119,7 +119,8 @@ def train_held_out(main_weights: Path, out: Path, building: str, profile: str = 
         train_cfg = replace(train_cfg, threads=threads)
     return train_ensemble(out, profile=profile, seed=manifest.get("seed", 0),
                           held_out_building=building, train_cfg=train_cfg,
-                          model_cfg=network_from_config(manifest["model"]).cfg)
+                          model_cfg=network_from_config(manifest["model"]).cfg,
+                          wall_threshold=manifest.get("wall_threshold", 0.5))
 
 
 def recipe_of(manifest: dict, profile: str = "paper") -> TrainConfig:

@@ -8,7 +8,8 @@ paper's IoU for
 * ``observed``: the observed map alone (unknown = free);
 * ``thicken``: a non-learned baseline, observed walls thickened into unknown space by 4 cells
   (a 9 x 9 square dilation restricted to unknown cells);
-* each ensemble given (its mean, binarised at 0.5);
+* each ensemble given (its mean, binarised at its wall threshold: 0.5, or the calibrated one
+  of its manifest, :mod:`.calibrate`);
 * ``coarse_oracle``: the ground truth reduced to the predictor's 0.2 m grid and repeated back, the
   ceiling that the coarse inference resolution leaves.
 
@@ -108,11 +109,11 @@ def evaluate_quality(maps_: Sequence[Map], snapshots: list[dict], predictors: di
         size = metric.cfg.dilation_cells
         for name, pred in predictors.items():
             mean, var = pred.predict(obs)
-            walls = mean >= 0.5
+            walls = mean >= pred.wall_threshold
             wrong = walls != m.ground_truth
             wrong_tol = ((walls & ~metric.ground_truth_dilated)
                          | (m.ground_truth & ~dilate(walls, size)))
-            rows.append({**base, "method": name, "iou": metric(mean, obs),
+            rows.append({**base, "method": name, "iou": metric(walls, obs),
                          "auroc": auroc(var[unknown], wrong[unknown]),
                          "auroc_tol": auroc(var[unknown], wrong_tol[unknown])})
     return pd.DataFrame(rows)

@@ -41,7 +41,9 @@ def train_variant(out: str | Path, cfg: TrainConfig, members=None, n_members: in
     """Train the variant's members (all, writing the manifest, or only ``members``, writing
     none) into ``out``; returns the folder once the manifest is written, else None."""
     if members is None:
-        return train_ensemble(out, train_cfg=cfg, n_members=n_members, progress=progress)
+        # a variant is a new recipe: uncalibrated (0.5) until mapexrl.prediction.calibrate says
+        return train_ensemble(out, train_cfg=cfg, n_members=n_members, progress=progress,
+                              wall_threshold=0.5)
     bad = sorted(set(members) - set(range(n_members)))
     if bad:
         raise ValueError(f"member indices {bad}: the ensemble has {n_members} (0..{n_members - 1})")
