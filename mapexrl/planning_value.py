@@ -59,7 +59,7 @@ from .metrics import IoUMetric, dilate
 from .planners import NearestFrontier
 from .predictors import Predictor
 from .registry import make_predictor
-from .scoring import FrontierRaycaster, total_variance
+from .scoring import UNCERTAINTY_FIELDS, FrontierRaycaster, uncertainty_fields
 from .simulator import Decision, Simulator
 from .sources import generated_map, maps_for
 from .progress import tqdm
@@ -190,10 +190,10 @@ def _sample(sim: Simulator, d: Decision, raycasters: dict, truth: FrontierRaycas
     path_m = np.maximum(d.path_m[c], d.resolution_m)
     s = DecisionSample(map_id=m.map_id, start_index=start_index, decision=index, gain=gain,
                        utility=d.utility[c])
-    fields = np.stack([d.variance, total_variance(d.observed, d.mean)])
+    fields = uncertainty_fields(d.observed, d.mean, d.variance)
     for rule, rc in raycasters.items():
         _, sums, visited = rc.raycast(d.observed, d.mean, fields, centres)
-        for j, unc in enumerate(("variance", "total")):
+        for j, unc in enumerate(UNCERTAINTY_FIELDS):
             s.prediction[rule, unc] = sums[:, j] / path_m
         s.visited[rule] = visited
     truth_mean = m.ground_truth.astype(np.float32)

@@ -183,6 +183,16 @@ def total_variance(observed: np.ndarray, mean: np.ndarray) -> np.ndarray:
     return np.where(observed == UNKNOWN, p * (1.0 - p), np.float32(0.0)).astype(np.float32)
 
 
+#: the order of :func:`uncertainty_fields`
+UNCERTAINTY_FIELDS = ("variance", "total")
+
+
+def uncertainty_fields(observed: np.ndarray, mean: np.ndarray, variance: np.ndarray) -> np.ndarray:
+    """float32 [2, H, W]: the fields one raycast sums for both prediction uncertainties, in the
+    order of :data:`UNCERTAINTY_FIELDS` (the members' variance, the total variance)."""
+    return np.stack([np.asarray(variance, dtype=np.float32), total_variance(observed, mean)])
+
+
 def check_uncertainty(name: str) -> str:
     """``name`` if it is a known ``prediction_uncertainty``, else a ValueError naming them."""
     if name not in PREDICTION_UNCERTAINTIES:

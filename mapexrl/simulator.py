@@ -40,7 +40,7 @@ from .metrics import IoUMetric, coverage
 from .planning import (DistanceField, approach_cells, astar, cost_map, distance_field,
                        follow_path, path_blocked, path_length, reachable_mask)
 from .predictors import Predictor
-from .scoring import FrontierRaycaster, min_max, select_top_n, total_variance, TopN
+from .scoring import FrontierRaycaster, min_max, select_top_n, uncertainty_fields, TopN
 
 #: Why an episode ended.
 END_BUDGET, END_IOU, END_NO_FRONTIER = "budget", "iou", "no_frontier"
@@ -99,7 +99,7 @@ class Decision:
 
     @functools.cached_property
     def _visible(self) -> tuple[np.ndarray, np.ndarray]:
-        fields = np.stack([self.variance, total_variance(self.observed, self.mean)])
+        fields = uncertainty_fields(self.observed, self.mean, self.variance)
         unknown, sums = self.sim.raycaster.visible(self.observed, self.mean, fields, self.centres)
         return unknown, sums
 

@@ -123,6 +123,11 @@ def test_same_seed_same_weights_and_resume(snapshots, tmp_path, monkeypatch):
     d = torch.load(train(snapshots, tmp_path / "d", seed=3), weights_only=True)
     assert all(torch.equal(a[k], d[k]) for k in a)
     assert not (tmp_path / "d" / "checkpoint.pt").exists()
+    # the log has each step once (step 6 was logged before the interruption and again after)
+    import pandas as pd
+    log_a, log_d = (pd.read_csv(tmp_path / x / "train_log.csv") for x in ("a", "d"))
+    assert list(log_d.step) == list(log_a.step) == [2, 4, 6, 8, 10, 12]
+    assert np.allclose(log_d.loss, log_a.loss)
 
 
 def test_ensemble_contract_and_round_trip(snapshots, small_map, tmp_path):

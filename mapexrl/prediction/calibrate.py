@@ -137,12 +137,13 @@ def markdown(df: pd.DataFrame, chosen: float, what: str, command: str) -> str:
     return "\n".join(md)
 
 
-def figure(df: pd.DataFrame, chosen: float, path: Path, what: str) -> None:
+def figure(df: pd.DataFrame, chosen: float, path: Path, title: str) -> None:
+    """IoU against the threshold, one line per coverage level and their mean."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     t = table(df)
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    fig, ax = plt.subplots(figsize=(6.4, 4.6))
     for c in t.columns:
         style = dict(color="k", lw=2.2) if c == "mean" else dict(lw=1.4)
         ax.plot(t.index, t[c], marker="o", ms=3,
@@ -151,8 +152,8 @@ def figure(df: pd.DataFrame, chosen: float, path: Path, what: str) -> None:
     ax.axvline(0.5, color="grey", ls=":", lw=1.0)
     ax.set_xlabel("wall threshold (mean probability)")
     ax.set_ylabel("IoU")
-    ax.set_title(f"Wall threshold on validation: {what}", fontsize=9)
-    ax.legend(fontsize=8, ncol=2)
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=8, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.16))
     ax.grid(alpha=0.3)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -195,10 +196,13 @@ def main(argv=None) -> int:
         weights.parent / "predictor_held_out" if default else weights.parent / f"{weights.name}_held_out")
     root = _relative(root)
     if args.maps == "train":
-        factory, what = held_out_factory(root), f"the KTH training maps, each predicted by its building-held-out twin ({root})"
+        factory = held_out_factory(root)
+        what = f"the KTH training maps, each predicted by its building-held-out twin ({root})"
+        title = "Wall threshold on validation: KTH training maps, building-held-out twins"
     else:
         main_ensemble = ensemble(weights)
-        factory, what = (lambda m: main_ensemble), f"{weights} on the plans {args.maps}"
+        factory, what = (lambda m: main_ensemble), f"{_relative(weights)} on the plans {args.maps}"
+        title = f"Wall threshold on validation: {_relative(weights)}, plans {args.maps}"
     maps_ = parse_maps(args.maps)
     df = sweep(maps_, factory, n_starts=args.starts)
     chosen = choose(df)
@@ -212,7 +216,7 @@ def main(argv=None) -> int:
     (results / f"wall_threshold{suffix}.md").write_text(text)
     fig_path = (Path("figures/predictor_wall_threshold.png") if default and not suffix
                 else results / f"wall_threshold{suffix}.png")
-    figure(df, chosen, fig_path, what)
+    figure(df, chosen, fig_path, title)
     print(text)
     if args.write:
         paths = manifests(weights, root if args.maps == "train" or root.is_dir() else None)

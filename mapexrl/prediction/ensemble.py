@@ -153,16 +153,23 @@ def train_ensemble(out_dir: str | Path = DEFAULT_WEIGHTS, profile: str = "paper"
                    train_cfg: TrainConfig | None = None, model_cfg: ModelConfig = ModelConfig(),
                    data_cfg: DataConfig | None = None, progress: bool = True,
                    generated_seeds=None, cache_dir: str | Path | None = None,
-                   wall_threshold: float | None = None) -> Path:
+                   wall_threshold: float | None = None, only=None) -> Path | None:
     """Build (or load from the cache) the training snapshots, train the members, write the
     manifest. Resumable: finished members are kept, a member in progress resumes from its
     checkpoint. ``wall_threshold``: what the manifest records (default: the profile's,
-    :data:`WALL_THRESHOLDS`). Returns the weights folder."""
+    :data:`WALL_THRESHOLDS`). ``only``: train just these member indices and write no manifest
+    (so that members can train in parallel processes; a last call without it finds them finished
+    and writes the manifest). Returns the weights folder, or None when ``only`` was given."""
     out = Path(out_dir)
     manifest_path = out / "manifest.json"
     if manifest_path.exists() and all((out / m["dir"] / "weights.pt").exists()
                                       for m in json.loads(manifest_path.read_text())["members"]):
         return out  # finished: keep its manifest (and the timings recorded when it was built)
+    if only is not None:
+        bad = sorted(set(only) - set(range(n_members)))
+        if bad:
+            raise ValueError(f"member indices {bad}: the ensemble has {n_members} "
+                             f"(0..{n_members - 1})")
     train_cfg = train_cfg or replace(PROFILES[profile], seed=seed)
     if data_cfg is None:
         data_cfg = DataConfig(seed=seed) if profile == "paper" else \
@@ -176,6 +183,8 @@ def train_ensemble(out_dir: str | Path = DEFAULT_WEIGHTS, profile: str = "paper"
     members = []
     t1 = time.perf_counter()
     for k, st in enumerate(sets):
+        if only is not None and k not in only:
+            continue
         ids = member_map_ids(st)
         member_dir = out / f"member_{k}"
         train_member([data[i] for i in ids], member_dir, replace(train_cfg, seed=seed * 1000 + k),
@@ -183,6 +192,8 @@ def train_ensemble(out_dir: str | Path = DEFAULT_WEIGHTS, profile: str = "paper"
                      extra={"kth_maps": list(st.kth), "generated_seeds": list(st.generated)})
         members.append({"dir": member_dir.name, "kth_maps": list(st.kth),
                         "generated_seeds": list(st.generated)})
+    if only is not None:
+        return None
     manifest = {"model": model_cfg.to_dict(), "train": asdict(train_cfg), "data": asdict(data_cfg),
                 "profile": profile, "seed": seed, "held_out_building": held_out_building,
                 "wall_threshold": (wall_threshold if wall_threshold is not None

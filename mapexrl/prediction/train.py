@@ -87,6 +87,23 @@ class CropSampler:
         return torch.from_numpy(x), torch.from_numpy(y), torch.from_numpy(w)
 
 
+def truncate_log(path: Path, step: int) -> None:
+    """Drop the rows of a training log past ``step`` (logged after the checkpoint a run resumes
+    from, so that they are not written twice)."""
+    if not path.exists():
+        return
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    if not rows:
+        return
+    keep = [rows[0]] + [r for r in rows[1:] if r and int(r[0]) <= step]
+    if len(keep) < len(rows):
+        tmp = path.with_suffix(".tmp")
+        with open(tmp, "w", newline="") as f:
+            csv.writer(f).writerows(keep)
+        os.replace(tmp, path)
+
+
 def masked_bce(logits, target, weight, pos_weight: float) -> torch.Tensor:
     loss = F.binary_cross_entropy_with_logits(
         logits, target, weight=weight, pos_weight=torch.tensor(pos_weight), reduction="sum")
@@ -113,6 +130,7 @@ def train_member(data: Sequence[MapSnapshots], out_dir: str | Path, cfg: TrainCo
     sampler = CropSampler(data, cfg.crop, rng)
     ckpt = out / "checkpoint.pt"
     step = 0
+    running = []  # the losses since the last log row
     log_path = out / "train_log.csv"
     if ckpt.exists():
         state = torch.load(ckpt, weights_only=False)
@@ -122,12 +140,13 @@ def train_member(data: Sequence[MapSnapshots], out_dir: str | Path, cfg: TrainCo
         torch.set_rng_state(state["torch_rng"])
         rng.bit_generator.state = state["np_rng"]
         step = state["step"]
+        running = list(state.get("running", []))
+        truncate_log(log_path, step)
     elif log_path.exists():
         log_path.unlink()
     bar = tqdm(total=cfg.steps, initial=step, desc=desc, disable=not progress, unit="step")
     t_start = time.perf_counter()
     model.train()
-    running = []
     with open(log_path, "a", newline="") as f:
         writer = csv.writer(f)
         if step == 0:
@@ -153,7 +172,8 @@ def train_member(data: Sequence[MapSnapshots], out_dir: str | Path, cfg: TrainCo
                 tmp = ckpt.with_suffix(".tmp")
                 torch.save({"model": model.state_dict(), "opt": opt.state_dict(),
                             "sched": sched.state_dict(), "torch_rng": torch.get_rng_state(),
-                            "np_rng": rng.bit_generator.state, "step": step}, tmp)
+                            "np_rng": rng.bit_generator.state, "step": step,
+                            "running": running}, tmp)
                 os.replace(tmp, ckpt)
     bar.close()
     tmp = weights.with_suffix(".tmp")

@@ -18,11 +18,8 @@ import argparse
 from dataclasses import replace
 from pathlib import Path
 
-from .data import DataConfig
-from .ensemble import member_datasets, member_map_ids, train_ensemble
-from .model import ModelConfig
-from .sets import PREDICTOR_GENERATED_SEEDS
-from .train import PROFILES, TrainConfig, train_member
+from .ensemble import train_ensemble
+from .train import PROFILES, TrainConfig
 
 
 def variant_config(pos_weight: float | None = None, steps: int | None = None,
@@ -40,22 +37,9 @@ def train_variant(out: str | Path, cfg: TrainConfig, members=None, n_members: in
                   progress: bool = True) -> Path | None:
     """Train the variant's members (all, writing the manifest, or only ``members``, writing
     none) into ``out``; returns the folder once the manifest is written, else None."""
-    if members is None:
-        # a variant is a new recipe: uncalibrated (0.5) until mapexrl.prediction.calibrate says
-        return train_ensemble(out, train_cfg=cfg, n_members=n_members, progress=progress,
-                              wall_threshold=0.5)
-    bad = sorted(set(members) - set(range(n_members)))
-    if bad:
-        raise ValueError(f"member indices {bad}: the ensemble has {n_members} (0..{n_members - 1})")
-    data, sets, _ = member_datasets(DataConfig(seed=0), PREDICTOR_GENERATED_SEEDS, n_members,
-                                    progress=progress)
-    for k in members:
-        st = sets[k]
-        # the seed train_ensemble gives member k of base seed 0
-        train_member([data[i] for i in member_map_ids(st)], Path(out) / f"member_{k}",
-                     replace(cfg, seed=k), ModelConfig(), progress=progress, desc=f"member {k}",
-                     extra={"kth_maps": list(st.kth), "generated_seeds": list(st.generated)})
-    return None
+    # a variant is a new recipe: uncalibrated (0.5) until mapexrl.prediction.calibrate says
+    return train_ensemble(out, train_cfg=cfg, n_members=n_members, progress=progress,
+                          wall_threshold=0.5, only=members)
 
 
 def main(argv=None) -> int:
