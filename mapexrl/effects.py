@@ -40,6 +40,12 @@ EFFECTS = [
      "8edf038 -> 89ecdcc: the prediction score sums p(1 - p) of the ensemble mean instead of the "
      "variance across the members; the methods that read it (the prediction rule, the Random Policy, MapExRL, "
      "MapExRL+, whose policies were trained with the old sum), all 75 starts"),
+    ("Predicted map binarised at the calibrated wall threshold (issue 14)",
+     ["effects/wall_threshold_before"], ["evaluation/ensemble"],
+     "7ad55de -> the wall-threshold rerun: a cell of the predicted map is a wall where the "
+     "ensemble mean is >= 0.35 (chosen on validation maps, mapexrl.prediction.calibrate) instead "
+     "of 0.5; it moves every method's IoU and reward. MapExRL+ and No-Pred+ were also retrained "
+     "(with this threshold and the total-variance score), so their rows carry both changes"),
 ]
 
 
