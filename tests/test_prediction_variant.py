@@ -31,3 +31,26 @@ def test_held_out_twins_take_the_recipe_of_the_manifest():
     changed = {**main, "train": {**main["train"], "pos_weight": 1.0, "unknown_key": 3}}
     assert held_out.recipe_of(changed).pos_weight == 1.0
     assert held_out.recipe_of({"model": {}}) == PROFILES["paper"]
+
+
+def test_held_out_twins_record_the_main_ensembles_wall_threshold(tmp_path, monkeypatch):
+    """train_held_out hands the main manifest's wall threshold to the twin's manifest; a variant
+    (a new recipe) is uncalibrated."""
+    from mapexrl.prediction import ensemble as ens
+    seen = {}
+
+    def fake_train_ensemble(out, **kw):
+        seen.update(kw)
+        return out
+
+    monkeypatch.setattr(held_out, "train_ensemble", fake_train_ensemble)
+    main = tmp_path / "main"
+    main.mkdir()
+    manifest = json.loads((held_out.REPO_ROOT / "weights" / "predictor" / "manifest.json").read_text())
+    (main / "manifest.json").write_text(json.dumps({**manifest, "wall_threshold": 0.3}))
+    held_out.train_held_out(main, tmp_path / "twin", "50052748")
+    assert seen["wall_threshold"] == 0.3 and seen["held_out_building"] == "50052748"
+    monkeypatch.setattr(variant, "train_ensemble", fake_train_ensemble)
+    variant.train_variant(tmp_path / "v", TrainConfig())
+    assert seen["wall_threshold"] == 0.5
+    assert ens.WALL_THRESHOLDS["paper"] == manifest["wall_threshold"]
