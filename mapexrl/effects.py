@@ -42,7 +42,7 @@ EFFECTS = [
      "MapExRL+, whose policies were trained with the old sum), all 75 starts"),
     ("Predicted map binarised at the calibrated wall threshold (issue 14)",
      ["effects/wall_threshold_before"], ["evaluation/ensemble"],
-     "7ad55de -> the wall-threshold rerun: a cell of the predicted map is a wall where the "
+     "7ad55de -> 0f8ee43: a cell of the predicted map is a wall where the "
      "ensemble mean is >= 0.35 (chosen on validation maps, mapexrl.prediction.calibrate) instead "
      "of 0.5; it moves every method's IoU and reward. MapExRL+ and No-Pred+ were also retrained "
      "(with this threshold and the total-variance score), so their rows carry both changes"),
