@@ -34,8 +34,10 @@ import pandas as pd
 from ..artifacts import PREDICTOR_WEIGHTS
 from ..maps import Map, building_of
 from ..metrics import IoUMetric
+from ..planning_value import parse_maps
 from ..predictors import Predictor
 from ..progress import tqdm
+from ..registry import ensemble
 from ..starts import load_eval_starts
 from .quality import LEVELS, test_snapshots
 
@@ -106,7 +108,6 @@ def write_threshold(paths: Sequence[Path], threshold: float, source: dict) -> No
 def held_out_factory(root: Path) -> Callable[[Map], Predictor]:
     """``map -> the twin in root that never saw the map's building``, with a clear error when
     the building has none."""
-    from ..registry import ensemble
 
     def make(m: Map) -> Predictor:
         b = building_of(m.map_id)
@@ -170,8 +171,6 @@ def _relative(p: Path) -> Path:
 
 
 def main(argv=None) -> int:
-    from ..planning_value import parse_maps
-    from ..registry import ensemble
     ap = argparse.ArgumentParser(prog="python -m mapexrl.prediction.calibrate",
                                  description="Choose an ensemble's wall threshold on validation maps.")
     ap.add_argument("--weights", default=str(PREDICTOR_WEIGHTS), help="the ensemble")
