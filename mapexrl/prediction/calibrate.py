@@ -4,7 +4,8 @@ IoU of SPEC section 5, chosen on validation maps that are never test maps.
 A network trained with a wall-weighted loss outputs probabilities whose best cut for this metric
 (which forgives a predicted wall within 50 cm of a true one) need not be 0.5, and in a building it
 never saw it is less sure of walls than in the floors it trained on. So the threshold is chosen
-in the condition the paper's claim is about, a new building:
+in the condition that the predictor must serve in a new building (on the test maps, whose
+buildings' other floors it trained on, 0.5 scored about 0.01 IoU better: ``docs/deviations.md``):
 
 * **Validation set** (default ``--maps train``): the snapshots of the quality protocol
   (:func:`.quality.test_snapshots`: Nearest and Random episodes, 3 starts, the observed map at
