@@ -33,6 +33,7 @@ import numpy as np
 import pandas as pd
 
 from ..artifacts import PREDICTOR_WEIGHTS
+from ..config import REPO_ROOT
 from ..maps import Map, building_of
 from ..metrics import IoUMetric
 from ..planning_value import parse_maps
@@ -164,11 +165,10 @@ def figure(df: pd.DataFrame, chosen: float, path: Path, title: str) -> None:
 
 
 def _relative(p: Path) -> Path:
-    """``p`` relative to the working directory where it lies below it (for the records)."""
-    try:
-        return p.resolve().relative_to(Path.cwd().resolve())
-    except ValueError:
-        return p
+    """``p`` relative to the repository where it lies inside it (for the records), as the
+    evaluation records its paths."""
+    p = Path(p).resolve()
+    return p.relative_to(REPO_ROOT) if p.is_relative_to(REPO_ROOT) else p
 
 
 def main(argv=None) -> int:
