@@ -10,7 +10,7 @@ import torch
 from mapexrl.maps import sample_starts
 from mapexrl.planners import UtilityGreedy, best_utility_frontier, run_episode
 from mapexrl.rl import plus_rollout as ro
-from mapexrl.rl.plus_agents import MapExRLPlusPlanner, NoPredPlusPlanner
+from mapexrl.rl.plus_agents import MapExRLPlusPlanner
 from mapexrl.rl.plus_nets import SlotQNet
 from mapexrl.rl.slots import SLOT_FEATURES
 from mapexrl.simulator import Simulator
@@ -163,16 +163,15 @@ def test_held_out_split_is_by_whole_episodes():
     assert not set(part["episode"]) & set(held["episode"]) and len(set(held["episode"])) == 2
 
 
-@pytest.mark.parametrize("variant,cls", [("mapexrl_plus", MapExRLPlusPlanner),
-                                         ("no_pred_plus", NoPredPlusPlanner)])
-def test_exported_policy_is_the_fitted_planner(tmp_path, sim, small_map, variant, cls):
+@pytest.mark.parametrize("variant", ["mapexrl_plus", "no_pred_plus"])
+def test_exported_policy_is_the_fitted_planner(tmp_path, sim, small_map, variant):
     cfg = replace(ro.RolloutConfig(), **SMALL)
     torch.manual_seed(3)
     net = SlotQNet(channels=cfg.cnn_channels, map_features=cfg.map_features, hidden=cfg.hidden).eval()
     for bonus in (0.0, 1e6):
         path = ro.export(net, variant, bonus, cfg, tmp_path / f"{bonus}" / "policy.pt", {})
-        loaded, fitted = cls(path), ro.RolloutPolicyPlanner(net, variant, bonus)
-        assert loaded.rule_bonus == bonus
+        loaded, fitted = ro.RolloutPolicyPlanner.load(path), ro.RolloutPolicyPlanner(net, variant, bonus)
+        assert loaded.bonus == bonus and loaded.variant == variant
         sim.reset(start_of(small_map))
         d, n = sim.decide(), 0
         while d is not None and n < 6:
@@ -182,9 +181,17 @@ def test_exported_policy_is_the_fitted_planner(tmp_path, sim, small_map, variant
                 assert k == best_utility_frontier(d)
             sim.drive(d, k)
             d, n = sim.decide(), n + 1
-    # the exported planner runs whole episodes through the planner interface
-    assert run_episode(sim, cls(path), start_of(small_map))["reward"] == \
+    # with a huge bonus it is the rule, through whole episodes of the planner interface
+    assert run_episode(sim, ro.RolloutPolicyPlanner.load(path), start_of(small_map))["reward"] == \
         run_episode(sim, UtilityGreedy(), start_of(small_map))["reward"]
+    # MapExRL+'s loader refuses the file (it would drop the rule bonus), and the reverse
+    with pytest.raises(ValueError, match="not a MapExRL\\+ policy"):
+        MapExRLPlusPlanner(path)
+    with pytest.raises(FileNotFoundError, match="fit one with"):
+        ro.RolloutPolicyPlanner.load(tmp_path / "nothing" / "policy.pt")
+    torch.save({"format": "mapexrl_plus/1"}, tmp_path / "foreign.pt")
+    with pytest.raises(ValueError, match="foreign.pt: not a rollout policy"):
+        ro.RolloutPolicyPlanner.load(tmp_path / "foreign.pt")
 
 
 def test_missing_or_foreign_data_is_a_clear_error(tmp_path, capsys):
@@ -209,4 +216,4 @@ def test_fit_and_select_writes_a_policy_chosen_on_validation(tmp_path):
     assert run["epochs"] in cfg.epochs and run["chosen"]["bonus"] in cfg.rule_bonuses
     assert {r["bonus"] for r in val["candidates"]} == set(cfg.rule_bonuses)
     assert max(r["minus_rule"] for r in val["candidates"]) == run["chosen"]["minus_rule"]
-    assert MapExRLPlusPlanner(path).rule_bonus == run["chosen"]["bonus"]
+    assert ro.RolloutPolicyPlanner.load(path).bonus == run["chosen"]["bonus"]

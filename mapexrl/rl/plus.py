@@ -56,8 +56,9 @@ from ..tables import mean_ci
 from .plus_learners import LEARNERS, DQNLearner, SACLearner, net_kwargs  # noqa: F401 (re-exported)
 from .plus_nets import as_batch
 from .replay import ReplayBuffer
+from ..planners import best_utility_frontier
 from .slots import SLOT_FEATURES, SLOTS, empty_observation, \
-    plus_observation, rule_slot, state_potential  # noqa: F401 (re-exported)
+    plus_observation, state_potential  # noqa: F401 (empty_observation re-exported)
 
 VARIANTS = ("mapexrl_plus", "no_pred_plus")
 #: generated plans added to the training maps (MapExRL+'s own seeds)
@@ -219,6 +220,11 @@ def run_plus_episode(sim: Simulator, start, choose, use_prediction: bool, cfg: P
         rewards.append(cfg.reward_scale * (phi2 - phi))
     return {"obs": obs_list, "actions": actions, "rule_slots": rules,
             "rewards": np.asarray(rewards, np.float32), "summary": sim.summary()}
+
+
+def rule_slot(slots, decision) -> int:
+    """The slot holding the best-utility frontier (the first slot of the utility ranking)."""
+    return int(np.flatnonzero(slots.index == best_utility_frontier(decision))[0])
 
 
 # --- validation ------------------------------------------------------------------------------

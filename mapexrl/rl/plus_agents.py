@@ -3,8 +3,7 @@
 
 They read the observation of :func:`mapexrl.rl.slots.plus_observation`, the one the training
 loop of :mod:`mapexrl.rl.plus` builds, and pick the valid slot with the highest actor mean (SAC)
-or Q-value (the DQN fallback; the rollout learner of :mod:`mapexrl.rl.plus_rollout`, whose file
-adds ``rule_bonus`` to the rule's slot before the argmax): deterministic.
+or Q-value (the DQN fallback): deterministic.
 """
 from __future__ import annotations
 
@@ -16,7 +15,7 @@ from ..artifacts import policy_path
 from ..config import Config
 from ..planners import Planner
 from .plus_nets import SlotActor, SlotQNet, as_batch, chosen_slot
-from .slots import SlotConfig, plus_observation, rule_slot
+from .slots import SlotConfig, plus_observation
 
 FORMAT = "mapexrl_plus/1"
 
@@ -60,8 +59,6 @@ class MapExRLPlusPlanner(Planner):
         self.net, saved = load_plus_policy(path or policy_path(self.name))
         self.algorithm = saved["algorithm"]
         self.slots = SlotConfig(**saved["slots"])
-        #: added to the rule's slot before the argmax (rollout learner; 0 otherwise)
-        self.rule_bonus = float(saved.get("rule_bonus", 0.0))
         self.cfg = cfg
 
     def choose(self, decision) -> int:
@@ -69,10 +66,7 @@ class MapExRLPlusPlanner(Planner):
         b = as_batch(obs)
         with torch.no_grad():
             scores = self.net(b)[0] if self.algorithm == "sac" else self.net(b)
-        if self.rule_bonus:
-            scores = scores.clone()
-            scores[0, rule_slot(slots, decision)] += self.rule_bonus
-        return int(slots.index[int(chosen_slot(scores, b["valid"])[0])])
+            return int(slots.index[int(chosen_slot(scores, b["valid"])[0])])
 
 
 class NoPredPlusPlanner(MapExRLPlusPlanner):

@@ -48,12 +48,14 @@ from ..registry import predictor_factory
 from ..simulator import Simulator
 from ..starts import draw_eval_starts
 from ..tables import mean_ci
-from .plus import PlusConfig, check_not_test, training_maps, validation_maps
-from .plus_agents import FORMAT
+from .plus import PlusConfig, check_not_test, rule_slot, training_maps, validation_maps
 from .plus_nets import SlotQNet, as_tensors, masked
-from .slots import SLOTS, plus_observation, rule_slot, state_potential
+from .slots import SLOTS, plus_observation, state_potential
 
 VARIANTS = ("mapexrl_plus", "no_pred_plus")
+#: the exported file's format: not MapExRL+'s ``mapexrl_plus/1``, whose loader would drop the rule
+#: bonus; :meth:`RolloutPolicyPlanner.load` reads it
+FORMAT = "mapexrl_plus_rollout/1"
 #: the observation keys a collected decision stores per variant (suffix _p: MapExRL+, _n: No-Pred+)
 SUFFIX = {"mapexrl_plus": "_p", "no_pred_plus": "_n"}
 #: the simulator's attributes that make up the state of an episode (:func:`snapshot`)
@@ -100,7 +102,7 @@ class RolloutConfig:
     map_features: int = 64
     hidden: tuple[int, ...] = (128, 128)
     # --- selection on the validation plans (never a test map)
-    rule_bonuses: tuple[float, ...] = (0.0, 0.1, 0.3)
+    rule_bonuses: tuple[float, ...] = (0.0, 0.2)
     """Candidate margins, in ``advantage_scale`` units, the fitted advantage must exceed."""
     validation_maps: int = 6
     validation_starts: int = 6
@@ -341,12 +343,30 @@ def offline_gain(net: SlotQNet, data: dict, bonus: float) -> dict:
 
 # --- the policy ----------------------------------------------------------------------------------
 class RolloutPolicyPlanner(Planner):
-    """A fitted :class:`SlotQNet` and bonus behind the planner interface (training-time form of
-    :class:`~mapexrl.rl.plus_agents.MapExRLPlusPlanner`, which loads the exported file)."""
+    """A fitted :class:`SlotQNet` and its rule bonus behind the planner interface; from an
+    exported file: :meth:`load`."""
 
     def __init__(self, net: SlotQNet, variant: str, bonus: float, cfg: Config = Config()):
         self.net, self.variant, self.bonus, self.cfg = net, variant, bonus, cfg
-        self.name = variant
+        self.name = f"{variant}_rollout"
+
+    @classmethod
+    def load(cls, path: str | Path, cfg: Config = Config()) -> "RolloutPolicyPlanner":
+        """The planner of an :func:`export`-ed file; clear errors for a missing or foreign one."""
+        path = Path(path)
+        if not path.exists():
+            raise FileNotFoundError(f"no rollout policy at {path}: fit one with "
+                                    f"python -m mapexrl.rl.plus_rollout fit <variant> --out {path.parent}")
+        try:
+            saved = torch.load(path, map_location="cpu", weights_only=False)
+            if not isinstance(saved, dict) or saved.get("format") != FORMAT:
+                raise ValueError(f"format {saved.get('format') if isinstance(saved, dict) else None!r}")
+            net = SlotQNet(**saved["net"])
+            net.load_state_dict(saved["weights"]["q"])
+            variant, bonus = saved["variant"], float(saved["rule_bonus"])
+        except Exception as err:
+            raise ValueError(f"{path}: not a rollout policy ({type(err).__name__}: {err})") from None
+        return cls(net.eval(), variant, bonus, cfg)
 
     def choose(self, decision) -> int:
         obs, slots = plus_observation(decision, self.cfg, self.variant == "mapexrl_plus",
@@ -375,8 +395,8 @@ def validate(planners: dict[str, Planner], cfg: RolloutConfig, progress: bool = 
 
 def export(net: SlotQNet, variant: str, bonus: float, cfg: RolloutConfig, path: Path,
            info: dict) -> Path:
-    """The policy file :func:`~mapexrl.rl.plus_agents.load_plus_policy` reads (algorithm
-    ``"rollout"``: a SlotQNet and the rule bonus)."""
+    """The policy file (:data:`FORMAT`: the SlotQNet, its sizes, the slot configuration and the
+    rule bonus) that :meth:`RolloutPolicyPlanner.load` reads."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     torch.save({"format": FORMAT, "variant": variant, "algorithm": "rollout",

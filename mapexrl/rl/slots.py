@@ -101,11 +101,6 @@ def union_slots(decision, cfg: Config = Config(), slots: SlotConfig = SLOTS["map
                      from_utility=np.array([k in top_u for k in index]))
 
 
-def rule_slot(slots: TopN, decision) -> int:
-    """The slot holding the best-utility frontier (the ``utility_greedy`` rule's choice)."""
-    return int(np.flatnonzero(slots.index == best_utility_frontier(decision))[0])
-
-
 def slot_features(decision, slots: PlusSlots, use_prediction: bool = True) -> np.ndarray:
     """float32 [N, F] features of :data:`SLOT_FEATURES` (module docstring); zeros in padding."""
     feats = np.zeros((len(slots.index), len(SLOT_FEATURES)), dtype=np.float32)
