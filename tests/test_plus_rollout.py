@@ -217,3 +217,6 @@ def test_fit_and_select_writes_a_policy_chosen_on_validation(tmp_path):
     assert {r["bonus"] for r in val["candidates"]} == set(cfg.rule_bonuses)
     assert max(r["minus_rule"] for r in val["candidates"]) == run["chosen"]["minus_rule"]
     assert ro.RolloutPolicyPlanner.load(path).bonus == run["chosen"]["bonus"]
+    assert run["files"] == ["episode_0000.npz", "episode_0001.npz"]
+    table = ro.summary([tmp_path / "pol"], tmp_path / "summary.md").read_text()
+    assert table.count("| mapexrl_plus") == len(cfg.rule_bonuses) and table.count("(chosen)") == 1

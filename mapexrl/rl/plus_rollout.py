@@ -454,6 +454,7 @@ def fit_and_select(variant: str, data_dirs, out_dir: str | Path, cfg: RolloutCon
     info = {"variant": variant, "config": asdict(cfg), "data": [str(d) for d in (
         [data_dirs] if isinstance(data_dirs, (str, Path)) else data_dirs)],
         "states": int(len(data["rule"])), "episodes": int(len(data["files"])),
+        "files": [Path(f).name for f in data["files"]],
         "collect_wall_s": float(data["wall_s"]), "collect_cpu_s": float(data["cpu_s"]),
         "held_out": held_rows, "epochs": int(epochs), "chosen": best,
         "rule_mean_reward": float(rule.mean()), "fit_and_validate_s": time.perf_counter() - t0,
@@ -464,6 +465,29 @@ def fit_and_select(variant: str, data_dirs, out_dir: str | Path, cfg: RolloutCon
     (out_dir / "validation.json").write_text(json.dumps(
         {"candidates": rows, "episodes": rewards}, indent=1))
     return path
+
+
+def summary(run_dirs, out: str | Path) -> Path:
+    """A markdown table of fitted runs (their ``run.json`` and ``validation.json``)."""
+    lines = ["| variant | episodes | states | epochs | bonus | held-out one-step gain | oracle | "
+             "validation reward | rule | minus rule (95 % CI) | leaves the rule (training states) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for d in map(Path, run_dirs):
+        run = json.loads((d / "run.json").read_text())
+        val = json.loads((d / "validation.json").read_text())
+        for c in val["candidates"]:
+            held = [r for r in run["held_out"] if r["epochs"] == run["epochs"] and r["bonus"] == c["bonus"]]
+            chosen = " (chosen)" if c["bonus"] == run["chosen"]["bonus"] else ""
+            lines.append(
+                f"| {run['variant']}{chosen} | {run['episodes']} | {run['states']} | {run['epochs']} | "
+                f"{c['bonus']} | {held[0]['gain']:.1f} | {held[0]['oracle']:.1f} | "
+                f"{c['mean_reward']:.1f} | {run['rule_mean_reward']:.1f} | "
+                f"{c['minus_rule']:+.1f} ± {c['minus_rule_ci95']:.1f} | "
+                f"{c['training_states']['leaves_rule']:.2f} |")
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("\n".join(lines) + "\n")
+    return out
 
 
 def main(argv=None) -> int:
@@ -479,11 +503,21 @@ def main(argv=None) -> int:
     f.add_argument("variant", choices=VARIANTS)
     f.add_argument("--data", required=True, nargs="+", help="folders of collected episodes")
     f.add_argument("--out", required=True)
+    m = sub.add_parser("summary", help="a markdown table of fitted runs")
+    m.add_argument("runs", nargs="+", help="folders written by fit")
+    m.add_argument("--out", required=True)
     for q in (c, f):
         q.add_argument("--profile", choices=sorted(PROFILES), default="full")
         q.add_argument("--threads", type=int)
         q.add_argument("--data-dir", help="folder of KTH maps")
     args = p.parse_args(argv)
+    if args.command == "summary":
+        try:
+            print(f"wrote {summary(args.runs, args.out)}")
+        except (FileNotFoundError, KeyError, json.JSONDecodeError) as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        return 0
     cfg = PROFILES[args.profile]
     cfg = replace(cfg, **{k: v for k, v in {"threads": args.threads,
                                              "episodes": getattr(args, "episodes", None)}.items()
