@@ -202,6 +202,9 @@ def test_missing_or_foreign_data_is_a_clear_error(tmp_path, capsys):
         ro.load_dataset(tmp_path, "mapexrl_plus")
     with pytest.raises(ValueError, match="variant"):
         ro.load_dataset(tmp_path, "mapex")
+    from mapexrl.artifacts import POLICY_ROOT
+    with pytest.raises(ValueError, match="must not replace"):
+        ro.fit_and_select("mapexrl_plus", tmp_path, POLICY_ROOT / "mapexrl_plus")
     with pytest.raises(ValueError, match="worker 2"):
         ro.collect(tmp_path, ro.PROFILES["smoke"], worker=2, workers=2)
 

@@ -1,25 +1,28 @@
 """MapExRL+ (rollout): one step of approximate policy iteration on the best-utility rule
 (issue 15; docs/deviations.md, "MapExRL+ (rollout)").
 
-The SAC and DQN learners of :mod:`mapexrl.rl.plus` never left the rule: with one sparse,
-noisy return per episode they could not tell a better frontier from a lucky one. This learner
-asks the simulator instead. On the training maps, at every decision of an epsilon-rule episode,
+The SAC and DQN learners of :mod:`mapexrl.rl.plus` never left the rule: from sampled returns,
+whose spread is larger than the worth of one choice, they could not tell a better frontier from
+a lucky one. This learner asks the simulator instead. On the training maps, at every decision of an epsilon-rule episode,
 it drives to each frontier on offer and then follows the rule to the episode's end: the exact
 return ``G(s, k)`` of "take k, then the rule" (the simulator is deterministic, so there is no
-noise in it; every term of the paper's reward is in it, the IoU >= 0.95 stop included). The
+noise in it; every term of the paper's reward is in it, the IoU >= 0.95 stop included; only the
+first ensemble member predicts inside the rollouts, ``RolloutConfig.rollout_members``). The
 advantage ``A(s, k) = G(s, k) - G(s, rule's frontier)`` is then fitted by the per-slot head of
 :class:`~mapexrl.rl.plus_nets.SlotQNet` (the same head as the DQN fallback: one value per slot
 from ``[slot features, validity, map features, B_r]``), with a loss on ``q_k - q_rule`` so that
 the state's own value cancels. The policy takes ``argmax_k q_k + bonus * [k is the rule's]``:
 it leaves the rule only where the fitted advantage exceeds ``bonus``, chosen on the validation
-plans (never a test map), as are the training epochs.
+plans (never a test map); the training length by the one-step gain on held-out episodes.
+Tried in session 11 and not adopted (results/plus_rollout/): it left the rule and lost on
+validation.
 
-Three commands, each resumable (``collect`` writes one file per finished episode; ``fit`` reads
-them all)::
+The commands (``collect`` resumes where it stopped: one file per finished episode; ``fit``
+reads every file of its folders; ``summary`` tabulates fitted runs)::
 
     python -m mapexrl.rl.plus_rollout collect --out work/rollout --episodes 48 --worker 0 --workers 2
-    python -m mapexrl.rl.plus_rollout fit mapexrl_plus --data work/rollout --out weights/policies/mapexrl_plus
-    python -m mapexrl.rl.plus_rollout fit no_pred_plus --data work/rollout --out weights/policies/no_pred_plus
+    python -m mapexrl.rl.plus_rollout fit mapexrl_plus --data work/rollout --out weights/rollout/mapexrl_plus
+    python -m mapexrl.rl.plus_rollout fit no_pred_plus --data work/rollout --out weights/rollout/no_pred_plus
 
 One collection serves both variants: each decision stores the MapExRL+ and the No-Pred+
 observations and the returns of the union of their slots.
@@ -39,7 +42,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ..artifacts import code_version
+from ..artifacts import POLICY_ROOT, code_version
 from ..config import Config
 from ..maps import Map
 from ..planners import Planner, UtilityGreedy, best_utility_frontier, run_episode
@@ -426,6 +429,10 @@ def fit_and_select(variant: str, data_dirs, out_dir: str | Path, cfg: RolloutCon
     beside the rule on the validation plans, and export the best bonus (ties: the larger, i.e.
     the policy closer to the rule) to ``out_dir/policy.pt`` with ``run.json`` and
     ``validation.json``."""
+    out_dir = Path(out_dir)
+    if out_dir.resolve() == (POLICY_ROOT / variant).resolve():
+        raise ValueError(f"{out_dir} holds the {variant} policy of Table II (format mapexrl_plus/1), "
+                         "which a rollout policy must not replace: choose another --out")
     torch.set_num_threads(cfg.threads)
     t0 = time.perf_counter()
     data = load_dataset(data_dirs, variant)
@@ -450,7 +457,6 @@ def fit_and_select(variant: str, data_dirs, out_dir: str | Path, cfg: RolloutCon
                      "minus_rule_ci95": half, "episodes": n,
                      "training_states": offline_gain(net, data, bonus)})
     best = max(rows, key=lambda r: (round(r["minus_rule"], 6), r["bonus"]))
-    out_dir = Path(out_dir)
     info = {"variant": variant, "config": asdict(cfg), "data": [str(d) for d in (
         [data_dirs] if isinstance(data_dirs, (str, Path)) else data_dirs)],
         "states": int(len(data["rule"])), "episodes": int(len(data["files"])),
