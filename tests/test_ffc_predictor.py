@@ -186,3 +186,44 @@ def test_held_out_training_follows_the_main_recipe(tmp_path):
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["held_out_building"] == "50052748" and len(manifest["members"]) == 1
     assert manifest["members"][0]["kth_maps"] == ["50015847"]
+
+
+def test_a_continuation_run_starts_from_the_finished_trunk(tmp_path):
+    import json
+    from dataclasses import replace
+    cfg = PROFILES["quick"]
+    first = pretrain_trunk(tmp_path / "t1", cfg, SMALL, progress=False)
+    # at a zero learning rate the continuation must leave the first trunk's weights as they are
+    # (batch-norm statistics still move in training mode)
+    frozen = replace(cfg, init_from=str(tmp_path / "t1"), seed=1, lr=0.0, weight_decay=0.0)
+    second = pretrain_trunk(tmp_path / "t2", frozen, SMALL, progress=False)
+    a, b = torch.load(first, weights_only=True), torch.load(second, weights_only=True)
+    learned = [k for k in a if "running_" not in k and "num_batches" not in k]
+    assert len(learned) > 10
+    assert all(torch.equal(a[k], b[k]) for k in learned)
+    meta = json.loads((tmp_path / "t2" / "trunk.json").read_text())
+    assert meta["init_from"]["crops_seen"] == cfg.steps * cfg.batch_size
+    assert meta["total"]["crops_seen"] == 2 * cfg.steps * cfg.batch_size
+    # a real continuation moves them; a third run sums the whole chain
+    moved = pretrain_trunk(tmp_path / "t3", replace(cfg, init_from=str(tmp_path / "t2"), seed=2),
+                           SMALL, progress=False)
+    c = torch.load(moved, weights_only=True)
+    assert any(not torch.equal(a[k], c[k]) for k in learned)
+    meta3 = json.loads((tmp_path / "t3" / "trunk.json").read_text())
+    assert meta3["total"]["crops_seen"] == 3 * cfg.steps * cfg.batch_size
+
+
+def test_a_continuation_refuses_a_foreign_or_missing_trunk(tmp_path):
+    from dataclasses import replace
+    cfg = PROFILES["quick"]
+    pretrain_trunk(tmp_path / "t1", cfg, SMALL, progress=False)
+    other = FFCConfig(widths=(4, 4, 8, 8, 16), n_ffc_blocks=1)
+    with pytest.raises(ValueError, match="architecture"):
+        pretrain_trunk(tmp_path / "t2", replace(cfg, init_from=str(tmp_path / "t1")), other,
+                       progress=False)
+    with pytest.raises(FileNotFoundError, match="no finished pretrained trunk"):
+        pretrain_trunk(tmp_path / "t3", replace(cfg, init_from=str(tmp_path / "nothing")), SMALL,
+                       progress=False)
+    with pytest.raises(ValueError, match="output folder"):
+        pretrain_trunk(tmp_path / "t1", replace(cfg, init_from=str(tmp_path / "t1")), SMALL,
+                       progress=False)

@@ -27,9 +27,10 @@ import torch
 from ..config import REPO_ROOT
 from ..maps import Map, split_ids
 from ..sources import maps_for
-from .ffc import FFCConfig, FFCUNet
+from .ffc import FFCConfig
 from .pretrain import (DEFAULT_TRUNK, GeneratedCrops, PlanEntry, PretrainConfig,
-                       explore_snapshots, put_crop, train_resumable)
+                       explore_snapshots, put_crop, read_trunk_meta, train_resumable,
+                       trunk_model)
 from .sets import ensemble_sets
 
 DEFAULT_FFC_WEIGHTS = DEFAULT_TRUNK.parent
@@ -101,15 +102,6 @@ class MixedCrops:
         return x, y, w
 
 
-def _trunk_model(trunk_dir: Path, model_cfg: FFCConfig):
-    def make():
-        net = FFCUNet(model_cfg)
-        net.load_state_dict(torch.load(trunk_dir / "weights.pt", map_location="cpu",
-                                       weights_only=True))
-        return net
-    return make
-
-
 def finetune_ensemble(maps_: list[Map], out_dir: str | Path = DEFAULT_FFC_WEIGHTS,
                       trunk_dir: str | Path = DEFAULT_TRUNK, profile: str = "paper",
                       held_out_building: str | None = None, members=MEMBERS,
@@ -128,11 +120,7 @@ def finetune_ensemble(maps_: list[Map], out_dir: str | Path = DEFAULT_FFC_WEIGHT
     bad = [m.map_id for m in maps_ if m.map_id in test]
     if bad:
         raise ValueError(f"test maps {bad} passed to the predictor's fine-tuning")
-    trunk_meta_path = trunk_dir / "trunk.json"
-    if not trunk_meta_path.exists():
-        raise FileNotFoundError(f"{trunk_meta_path}: no pretrained trunk; run "
-                                f"python -m mapexrl.prediction.pretrain first")
-    trunk_meta = json.loads(trunk_meta_path.read_text())
+    trunk_meta = read_trunk_meta(trunk_dir)
     model_dict = trunk_meta["model"]
     model_cfg = FFCConfig(**{k: tuple(v) if isinstance(v, list) else v
                              for k, v in model_dict.items() if k != "arch"})
@@ -153,7 +141,7 @@ def finetune_ensemble(maps_: list[Map], out_dir: str | Path = DEFAULT_FFC_WEIGHT
         if left is not None and left <= 0:
             return None
         w = train_resumable(
-            out / f"member_{k}", _trunk_model(trunk_dir, model_cfg), cfg,
+            out / f"member_{k}", trunk_model(trunk_dir, model_cfg), cfg,
             lambda rng, state, cfg=cfg, entries=entries: MixedCrops(cfg, entries, rng, state),
             f"fine-tune member {k}", "member.json",
             {"model": model_dict, "kth_maps": list(st.kth), "recipe": recipe,
@@ -169,7 +157,8 @@ def finetune_ensemble(maps_: list[Map], out_dir: str | Path = DEFAULT_FFC_WEIGHT
                 "held_out_building": held_out_building, "members": done,
                 "finetune": asdict(base),
                 "trunk": {k: trunk_meta[k] for k in ("plans_seen", "crops_seen", "train_time_s",
-                                                     "config") if k in trunk_meta},
+                                                     "config", "init_from", "total")
+                          if k in trunk_meta},
                 "finetune_time_s": round(sum(m["train_time_s"] for m in members_meta), 1)}
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
     return out

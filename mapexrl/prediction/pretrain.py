@@ -73,6 +73,10 @@ class PretrainConfig:
     log_every: int = 10
     checkpoint_every: int = 50
     checkpoint_minutes: float = 5.0
+    init_from: str | None = None
+    """A finished trunk's folder (its ``weights.pt`` and ``trunk.json``) to start from instead of
+    random weights: a continuation run, which should use another ``seed`` so that its generated
+    plans are new ones (the seed sets the first plan's seed)."""
 
 
 PROFILES = {
@@ -360,16 +364,62 @@ def export_portable_checkpoint(out_dir: str | Path) -> Path:
     return out / PORTABLE_CHECKPOINT
 
 
+def read_trunk_meta(trunk_dir: str | Path) -> dict:
+    """A finished trunk's ``trunk.json``; a clear error where the folder holds none."""
+    path = Path(trunk_dir) / "trunk.json"
+    if not path.exists() or not (Path(trunk_dir) / "weights.pt").exists():
+        raise FileNotFoundError(f"{trunk_dir}: no finished pretrained trunk (weights.pt and "
+                                "trunk.json); run python -m mapexrl.prediction.pretrain first")
+    return json.loads(path.read_text())
+
+
+def trunk_model(trunk_dir: str | Path, model_cfg: FFCConfig):
+    """A builder of the network with a finished trunk's weights (for a continuation run or a
+    member's fine-tuning); a clear error where the trunk's architecture is not ``model_cfg``."""
+    trunk_dir = Path(trunk_dir)
+    saved = read_trunk_meta(trunk_dir).get("model")
+    if saved is not None and saved != json.loads(json.dumps(model_cfg.to_dict())):
+        raise ValueError(f"{trunk_dir}: the trunk's architecture {saved} is not the requested "
+                         f"{model_cfg.to_dict()}")
+
+    def make():
+        net = FFCUNet(model_cfg)
+        net.load_state_dict(torch.load(trunk_dir / "weights.pt", map_location="cpu",
+                                       weights_only=True))
+        return net
+    return make
+
+
 def pretrain_trunk(out_dir: str | Path = DEFAULT_TRUNK, cfg: PretrainConfig = PretrainConfig(),
                    model_cfg: FFCConfig = FFCConfig(), progress: bool = True,
                    max_minutes: float | None = None, stop_after_steps: int | None = None
                    ) -> Path | None:
     """Pretrain the trunk on generated plans into ``out_dir`` (weights.pt, train_log.csv,
-    trunk.json); resumable, see :func:`train_resumable`."""
-    return train_resumable(out_dir, lambda: FFCUNet(model_cfg), cfg,
-                           lambda rng, state: GeneratedCrops(cfg, rng, state), "pretrain trunk",
-                           "trunk.json", {"model": model_cfg.to_dict()}, progress, max_minutes,
-                           stop_after_steps)
+    trunk.json); resumable, see :func:`train_resumable`. With ``cfg.init_from`` it continues a
+    finished trunk (whose record goes into ``trunk.json`` under ``init_from``, with the crops,
+    plans and time summed over the chain in ``total``)."""
+    meta: dict = {"model": model_cfg.to_dict()}
+    make = lambda: FFCUNet(model_cfg)  # noqa: E731
+    if cfg.init_from is not None:
+        if Path(cfg.init_from).resolve() == Path(out_dir).resolve():
+            raise ValueError(f"--init-from {cfg.init_from} is the output folder: continue into "
+                             "a new folder")
+        before = read_trunk_meta(cfg.init_from)
+        make = trunk_model(cfg.init_from, model_cfg)
+        meta["init_from"] = {k: before.get(k) for k in ("plans_seen", "crops_seen", "train_time_s",
+                                                        "config", "total")}
+    out = train_resumable(out_dir, make, cfg, lambda rng, state: GeneratedCrops(cfg, rng, state),
+                          "pretrain trunk", "trunk.json", meta, progress, max_minutes,
+                          stop_after_steps)
+    if out is not None and cfg.init_from is not None:
+        path = Path(out_dir) / "trunk.json"
+        done = json.loads(path.read_text())
+        if "total" not in done:
+            prev = done["init_from"].get("total") or done["init_from"]
+            done["total"] = {k: prev[k] + done[k] for k in ("plans_seen", "crops_seen",
+                                                               "train_time_s")}
+            path.write_text(json.dumps(done, indent=1))
+    return out
 
 
 def main(argv=None) -> int:
@@ -380,6 +430,12 @@ def main(argv=None) -> int:
     p.add_argument("--profile", choices=sorted(PROFILES), default="paper")
     p.add_argument("--steps", type=int, default=None)
     p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--init-from", default=None,
+                   help="a finished trunk's folder to continue from (use a new --seed and --out)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="random seed; it also picks the generated plans (seed s starts at plan "
+                        f"{PRETRAIN_SEEDS_START} + s * 10 000 000)")
+    p.add_argument("--lr", type=float, default=None, help="peak learning rate")
     p.add_argument("--max-minutes", type=float, default=None,
                    help="stop (after a checkpoint) once this invocation has run this long")
     p.add_argument("--export", action="store_true",
@@ -391,8 +447,9 @@ def main(argv=None) -> int:
     cfg = PROFILES[a.profile]
     if a.steps is not None:
         cfg = replace(cfg, steps=a.steps)
-    if a.threads is not None:
-        cfg = replace(cfg, threads=a.threads)
+    for key in ("threads", "init_from", "seed", "lr"):
+        if getattr(a, key) is not None:
+            cfg = replace(cfg, **{key: getattr(a, key)})
     done = pretrain_trunk(a.out, cfg, max_minutes=a.max_minutes)
     print(f"finished: {done}" if done else f"stopped after {a.max_minutes} min; rerun to continue")
     return 0
