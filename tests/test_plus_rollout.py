@@ -1,6 +1,7 @@
 """MapExRL+ (rollout), issue 15: simulator snapshots, exact rollout returns, the collected data
 set, the advantage fit, the exported planner, resumption and clear errors."""
 from dataclasses import replace
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -223,3 +224,22 @@ def test_fit_and_select_writes_a_policy_chosen_on_validation(tmp_path):
     assert run["files"] == ["episode_0000.npz", "episode_0001.npz"]
     table = ro.summary([tmp_path / "pol"], tmp_path / "summary.md").read_text()
     assert table.count("| mapexrl_plus") == len(cfg.rule_bonuses) and table.count("(chosen)") == 1
+
+
+def test_fit_command_takes_candidate_epochs_bonuses_and_starts(tmp_path, monkeypatch):
+    seen = {}
+
+    def fake(variant, data, out, cfg):
+        seen.update(variant=variant, cfg=cfg)
+        return Path(out) / "policy.pt"
+    monkeypatch.setattr(ro, "fit_and_select", fake)
+    assert ro.main(["fit", "no_pred_plus", "--data", str(tmp_path), "--out", str(tmp_path / "o"),
+                    "--epochs", "20", "40", "--bonuses", "0.2", "0.4", "0.8",
+                    "--validation-starts", "9"]) == 0
+    cfg = seen["cfg"]
+    assert seen["variant"] == "no_pred_plus"
+    assert cfg.epochs == (20, 40) and cfg.rule_bonuses == (0.2, 0.4, 0.8)
+    assert cfg.validation_starts == 9
+    # without the flags the profile's own candidates stay
+    assert ro.main(["fit", "no_pred_plus", "--data", str(tmp_path), "--out", str(tmp_path / "o")]) == 0
+    assert seen["cfg"] == ro.PROFILES["full"]

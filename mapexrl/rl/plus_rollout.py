@@ -509,6 +509,10 @@ def main(argv=None) -> int:
     f.add_argument("variant", choices=VARIANTS)
     f.add_argument("--data", required=True, nargs="+", help="folders of collected episodes")
     f.add_argument("--out", required=True)
+    f.add_argument("--epochs", type=int, nargs="+", help="candidate training lengths")
+    f.add_argument("--bonuses", type=float, nargs="+",
+                   help="candidate rule bonuses (margins), in advantage_scale units")
+    f.add_argument("--validation-starts", type=int, help="starts per validation plan")
     m = sub.add_parser("summary", help="a markdown table of fitted runs")
     m.add_argument("runs", nargs="+", help="folders written by fit")
     m.add_argument("--out", required=True)
@@ -525,9 +529,12 @@ def main(argv=None) -> int:
             return 2
         return 0
     cfg = PROFILES[args.profile]
-    cfg = replace(cfg, **{k: v for k, v in {"threads": args.threads,
-                                             "episodes": getattr(args, "episodes", None)}.items()
-                          if v is not None})
+    over = {"threads": args.threads, "episodes": getattr(args, "episodes", None),
+            "validation_starts": getattr(args, "validation_starts", None)}
+    for key, name in (("epochs", "epochs"), ("rule_bonuses", "bonuses")):
+        if getattr(args, name, None):
+            over[key] = tuple(getattr(args, name))
+    cfg = replace(cfg, **{k: v for k, v in over.items() if v is not None})
     try:
         if args.command == "collect":
             paths = collect(args.out, cfg, args.worker, args.workers, args.data_dir)
