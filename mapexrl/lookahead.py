@@ -1,0 +1,271 @@
+"""Lookahead on an imagined floor plan: does a short rollout on the *predicted* map rank frontiers
+the way the exact rollouts of MapExRL+ (rollout) do? A probe for issues 14 and 15.
+
+The rollout learner (:mod:`mapexrl.rl.plus_rollout`) measured, on the training maps, the exact
+value ``G(s, k)`` of "drive to frontier k, then follow the best-utility rule to the end". This
+module asks whether a robot could estimate such values itself, at decision time, by imagining
+the unseen building: it builds a map whose walls are the observed walls plus the unknown cells
+that the ensemble predicts as walls (mean >= the predictor's wall threshold), drives there to
+frontier ``k`` and then ``horizon - 1`` more rule decisions, and scores ``k`` by the cells the
+imagined LiDAR revealed per step driven. Three imagined maps:
+
+- ``predicted``: observed walls plus predicted walls (the prediction plans);
+- ``optimistic``: observed walls only, the unknown taken as free (no prediction: the baseline);
+- ``truth``: the real walls (an upper bound for this scoring; not available to a robot).
+
+The probe (:func:`probe`) replays the collected episodes of the rollout learner on their maps
+with their predictor (``config.json`` of each folder; the decisions are deterministic, so the
+replay reaches the same states: checked against the stored slot features), scores the No-Pred+ slots (the top 10 by utility, the rule's first) at every decision
+and reports, against the exact ``G``: the mean within-decision Spearman rho, and the one-step
+gain of taking the best-scored frontier (``G`` of it minus ``G`` of the rule's), beside the
+oracle's. Training maps only (never a test map)::
+
+    python -m mapexrl.lookahead --data weights/rollout/episodes --out results/lookahead
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+from scipy.stats import spearmanr
+
+from .config import Config
+from .grid import OCCUPIED, UNKNOWN
+from .maps import Map
+from .planners import best_utility_frontier
+from .progress import tqdm
+from .registry import predictor_factory
+from .rl.plus_rollout import RolloutConfig, collection_maps
+from .rl.slots import SLOTS, plus_observation
+from .simulator import Simulator
+
+KINDS = ("predicted", "optimistic", "truth")
+
+
+class ImaginedSimulator(Simulator):
+    """A simulator on an imagined wall map that copies a real simulator's state: no predictor,
+    no IoU (nor its stop); the real simulator's keep-out region (the building's exterior)."""
+
+    def __init__(self, real: Simulator):
+        cfg = real.cfg
+        super().__init__(real.map, real.predictor, replace(
+            cfg, episode=replace(cfg.episode, iou_every_k_steps=0)))
+        self.real = real
+        self.keep_out = real.keep_out
+
+    def predict(self):
+        mean = (self.observed == OCCUPIED).astype(np.float32)
+        return mean, np.zeros_like(mean)
+
+    def evaluate_iou(self, mean=None) -> float:
+        return 0.0
+
+    def imagine(self, walls: np.ndarray) -> None:
+        """Take the wall map ``walls`` (bool, the real map's shape) as the world."""
+        self.map = replace(self.real.map, ground_truth=walls)
+
+    def copy_state(self) -> None:
+        """Put the real simulator's episode state into this one."""
+        r = self.real
+        self.observed = r.observed.copy()
+        self.pose, self.remaining_budget, self.steps = r.pose, r.remaining_budget, r.steps
+        self.decisions, self.distance_m = r.decisions, r.distance_m
+        self.failed_goals = set(r.failed_goals)
+        self.done, self.end_reason, self.final_iou = False, None, None
+        self.log = type(r.log)()
+
+
+def imagined_walls(sim: Simulator, decision, kind: str) -> np.ndarray:
+    """bool [H, W]: the walls of the imagined map ``kind`` (module docstring)."""
+    if kind == "truth":
+        return sim.map.ground_truth
+    walls = sim.observed == OCCUPIED
+    if kind == "predicted":
+        walls = walls | ((sim.observed == UNKNOWN) & (decision.mean >= sim.predictor.wall_threshold))
+    elif kind != "optimistic":
+        raise ValueError(f"imagined map must be one of {KINDS}, got {kind!r}")
+    return walls
+
+
+def lookahead_scores(isim: ImaginedSimulator, decision, frontiers, horizon: int) -> np.ndarray:
+    """float64 [len(frontiers), horizon]: for each frontier, the cells revealed per step driven
+    after 1..horizon decisions of "drive there, then the rule" on ``isim``'s imagined map (the
+    last value repeats once the imagined episode ends)."""
+    out = np.zeros((len(frontiers), horizon))
+    for i, k in enumerate(frontiers):
+        isim.copy_state()
+        known0, steps0 = int((isim.observed != UNKNOWN).sum()), isim.steps
+        d, choice = decision, int(k)
+        for h in range(horizon):
+            if d is None:
+                out[i, h:] = out[i, h - 1] if h else 0.0
+                break
+            isim.drive(d, choice)
+            gained = int((isim.observed != UNKNOWN).sum()) - known0
+            out[i, h] = gained / max(isim.steps - steps0, 1)
+            if h + 1 < horizon:
+                d = isim.decide()
+                choice = best_utility_frontier(d) if d is not None else None
+    return out
+
+
+@dataclass(frozen=True)
+class ProbeConfig:
+    horizon: int = 3
+    kinds: tuple[str, ...] = KINDS
+    max_episodes: int | None = None
+    threads: int = 1
+
+
+def collection_config(folder: Path) -> RolloutConfig:
+    """The :class:`RolloutConfig` a folder of episodes was collected with (its config.json)."""
+    path = Path(folder) / "config.json"
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: missing; a folder written by "
+                                "python -m mapexrl.rl.plus_rollout collect has one")
+    saved = json.loads(path.read_text())
+    return RolloutConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in saved.items()
+                            if k in RolloutConfig.__dataclass_fields__})
+
+
+def replay_episode(path: Path, maps: dict[str, Map], factory, cfg: ProbeConfig) -> dict:
+    """Replay one collected episode; per decision the exact G and the rule's slot (No-Pred+
+    slots), the utility score and the lookahead scores of every imagined map."""
+    with np.load(path) as z:
+        rec = {k: z[k] for k in ("G_n", "rule_n", "taken_n", "taken_p", "slots_n", "slots_p",
+                                 "start", "map_id")}
+    m = maps[str(rec["map_id"])]
+    sim = Simulator(m, factory(m), Config())
+    isim = ImaginedSimulator(sim)
+    sim.reset(tuple(int(v) for v in rec["start"]))
+    d = sim.decide()
+    rows = []
+    for t in range(len(rec["G_n"])):
+        if d is None:
+            raise RuntimeError(f"{path}: the replay ended at decision {t} of {len(rec['G_n'])}")
+        obs_n, slots_n = plus_observation(d, sim.cfg, False, SLOTS["no_pred_plus"])
+        obs_p, slots_p = plus_observation(d, sim.cfg, True, SLOTS["mapexrl_plus"])
+        if not (np.allclose(obs_n["slots"], rec["slots_n"][t], atol=1e-5)
+                and np.allclose(obs_p["slots"], rec["slots_p"][t], atol=1e-5)):
+            raise RuntimeError(f"{path}: the replay left the collected episode at decision {t}")
+        ks = slots_n.index[slots_n.valid]
+        row = {"G": rec["G_n"][t][slots_n.valid], "rule": int(rec["rule_n"][t]),
+               "utility": d.utility[ks]}
+        for kind in cfg.kinds:
+            isim.imagine(imagined_walls(sim, d, kind))
+            row[kind] = lookahead_scores(isim, d, ks, cfg.horizon)
+        rows.append(row)
+        tn, tp = int(rec["taken_n"][t]), int(rec["taken_p"][t])
+        choice = int(slots_n.index[tn]) if tn >= 0 else int(slots_p.index[tp])
+        sim.drive(d, choice)
+        d = sim.decide()
+    return {"map_id": m.map_id, "file": path.name, "rows": rows}
+
+
+def score_table(episodes: list[dict], kinds, horizon: int) -> list[dict]:
+    """Per score: mean within-decision Spearman rho with G, and the one-step gain of its best
+    frontier over the rule's (mean G difference), over decisions with >= 3 frontiers."""
+    scores = [("utility", None)] + [(k, h) for k in kinds for h in range(horizon)]
+    rows = []
+    decisions = [r for e in episodes for r in e["rows"] if len(r["G"]) >= 3]
+    for name, h in scores:
+        rho, gain = [], []
+        for r in decisions:
+            s = r[name] if h is None else r[name][:, h]
+            G = r["G"]
+            if np.ptp(s) > 0 and np.ptp(G) > 0:
+                rho.append(spearmanr(s, G).statistic)
+            gain.append(G[int(np.argmax(s))] - G[r["rule"]])
+        gain = np.asarray(gain)
+        rows.append({"score": name if h is None else f"{name}, {h + 1} decision(s)",
+                     "rho": float(np.mean(rho)), "rho_decisions": len(rho),
+                     "one_step_gain": float(gain.mean()),
+                     "one_step_gain_se": float(gain.std(ddof=1) / np.sqrt(len(gain))),
+                     "decisions": len(gain)})
+    oracle = np.asarray([r["G"].max() - r["G"][r["rule"]] for r in decisions])
+    rows.append({"score": "oracle (best G)", "rho": 1.0, "rho_decisions": len(decisions),
+                 "one_step_gain": float(oracle.mean()),
+                 "one_step_gain_se": float(oracle.std(ddof=1) / np.sqrt(len(oracle))),
+                 "decisions": len(oracle)})
+    return rows
+
+
+def probe(data_dirs, out_dir, cfg: ProbeConfig = ProbeConfig(), data_dir=None,
+          progress: bool = True) -> Path:
+    """Replay the collected episodes of ``data_dirs``, score and tabulate (module docstring);
+    writes ``probe.json`` and ``probe.md`` into ``out_dir``; resumable per episode."""
+    import torch
+    torch.set_num_threads(cfg.threads)
+    files = sorted(p for d in data_dirs for p in Path(d).glob("episode_*.npz"))
+    if not files:
+        raise FileNotFoundError(f"no collected episodes (episode_*.npz) in {list(data_dirs)}")
+    files = files[:cfg.max_episodes]
+    setups = {}   # per folder: its maps and predictor, as collected
+    for d in {f.parent for f in files}:
+        rc = collection_config(d)
+        setups[d] = ({m.map_id: m for m in collection_maps(rc, data_dir)},
+                     predictor_factory(rc.predictor))
+    out = Path(out_dir)
+    parts = out / "episodes"
+    parts.mkdir(parents=True, exist_ok=True)
+    t0 = time.process_time()
+    episodes = []
+    for f in tqdm(files, desc="lookahead probe", disable=not progress):
+        part = parts / f"{f.parent.name}_{f.stem}.json"
+        if part.exists():
+            ep = json.loads(part.read_text())
+            for r in ep["rows"]:
+                for k, v in r.items():
+                    if isinstance(v, list):
+                        r[k] = np.asarray(v)
+        else:
+            c0 = time.process_time()
+            ep = replay_episode(f, *setups[f.parent], cfg=cfg)
+            ep["cpu_s"] = time.process_time() - c0
+            part.write_text(json.dumps({**ep, "rows": [
+                {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in r.items()}
+                for r in ep["rows"]]}))
+        episodes.append(ep)
+    table = score_table(episodes, cfg.kinds, cfg.horizon)
+    info = {"config": {**cfg.__dict__, "kinds": list(cfg.kinds)},
+            "data": [str(d) for d in data_dirs], "episodes": len(episodes),
+            "cpu_s_this_run": time.process_time() - t0,
+            "cpu_s_episodes": float(sum(e.get("cpu_s", 0.0) for e in episodes)),
+            "table": table}
+    (out / "probe.json").write_text(json.dumps(info, indent=1))
+    lines = [f"Lookahead on imagined maps against the exact rollout values ({len(episodes)} episodes, "
+             f"{table[0]['decisions']} decisions with >= 3 frontiers, No-Pred+ slots).", "",
+             "| score | Spearman rho with G (mean over decisions) | one-step gain over the rule "
+             "(G points, ± s.e.) |", "|---|---|---|"]
+    for r in table:
+        lines.append(f"| {r['score']} | {r['rho']:.3f} | {r['one_step_gain']:+.1f} ± "
+                     f"{r['one_step_gain_se']:.1f} |")
+    (out / "probe.md").write_text("\n".join(lines) + "\n")
+    return out / "probe.md"
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m mapexrl.lookahead", description=__doc__.split("\n")[0])
+    p.add_argument("--data", nargs="+", required=True, help="folders of collected rollout episodes")
+    p.add_argument("--out", required=True)
+    p.add_argument("--horizon", type=int, default=ProbeConfig.horizon)
+    p.add_argument("--kinds", nargs="+", choices=KINDS, default=list(KINDS))
+    p.add_argument("--max-episodes", type=int)
+    p.add_argument("--data-dir", help="folder of KTH maps")
+    a = p.parse_args(argv)
+    cfg = ProbeConfig(a.horizon, tuple(a.kinds), a.max_episodes)
+    try:
+        print(f"wrote {probe(a.data, a.out, cfg, a.data_dir)}")
+    except (FileNotFoundError, ValueError, RuntimeError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,111 @@
+"""The lookahead probe (issues 14/15): imagined maps, the imagined simulator's agreement with the
+real one on the true walls, the scores, and the replay of collected episodes."""
+import json
+
+import numpy as np
+import pytest
+
+from mapexrl import lookahead as la
+from mapexrl.grid import OCCUPIED, UNKNOWN
+from mapexrl.maps import sample_starts
+from mapexrl.planners import best_utility_frontier
+from mapexrl.rl import plus_rollout as ro
+from mapexrl.simulator import Simulator
+from tests.conftest import informative_double
+
+
+@pytest.fixture
+def sim(small_map):
+    s = Simulator(small_map, informative_double(small_map))
+    s.reset(tuple(sample_starts(small_map, 3, seed=4)[0]))
+    return s
+
+
+def test_imagined_maps_keep_what_was_observed(small_map):
+    from dataclasses import replace
+    from mapexrl.config import Config
+    from mapexrl.predictors import FixedPredictor
+    # a predictor that knows the walls (0.9 on them): the predicted map holds unknown walls (its
+    # IoU would end the episode at once: no IoU stop here)
+    cfg = Config()
+    sim = Simulator(small_map, FixedPredictor(small_map.ground_truth * 0.9),
+                    replace(cfg, episode=replace(cfg.episode, iou_stop=2.0)))
+    sim.reset(tuple(sample_starts(small_map, 3, seed=4)[0]))
+    d = sim.decide()
+    truth = la.imagined_walls(sim, d, "truth")
+    assert truth is sim.map.ground_truth
+    optimistic = la.imagined_walls(sim, d, "optimistic")
+    np.testing.assert_array_equal(optimistic, sim.observed == OCCUPIED)
+    predicted = la.imagined_walls(sim, d, "predicted")
+    unknown = sim.observed == UNKNOWN
+    np.testing.assert_array_equal(predicted[~unknown], optimistic[~unknown])
+    np.testing.assert_array_equal(predicted[unknown], d.mean[unknown] >= sim.predictor.wall_threshold)
+    assert predicted[unknown].any() and not predicted[unknown].all()
+    with pytest.raises(ValueError, match="imagined map"):
+        la.imagined_walls(sim, d, "dream")
+
+
+def test_on_the_true_walls_the_imagined_drive_is_the_real_one(sim):
+    d = sim.decide()
+    isim = la.ImaginedSimulator(sim)
+    isim.imagine(la.imagined_walls(sim, d, "truth"))
+    state = ro.snapshot(sim)
+    for k in np.flatnonzero(d.candidate)[:3]:
+        isim.copy_state()
+        isim.drive(d, int(k))
+        ro.restore(sim, state)
+        sim.drive(d, int(k))
+        np.testing.assert_array_equal(isim.observed, sim.observed)
+        assert isim.pose == sim.pose and isim.steps == sim.steps
+        ro.restore(sim, state)
+    # the imagined episode never changes the real one
+    np.testing.assert_array_equal(sim.observed, state["observed"])
+
+
+def test_lookahead_scores_are_cells_revealed_per_step(sim):
+    d = sim.decide()
+    isim = la.ImaginedSimulator(sim)
+    isim.imagine(la.imagined_walls(sim, d, "truth"))
+    ks = np.flatnonzero(d.candidate)[:4]
+    scores = la.lookahead_scores(isim, d, ks, horizon=2)
+    assert scores.shape == (len(ks), 2) and (scores >= 0).all() and scores[:, 0].max() > 0
+    # the first column by hand, for the first frontier
+    state = ro.snapshot(sim)
+    known, steps = int((sim.observed != UNKNOWN).sum()), sim.steps
+    sim.drive(d, int(ks[0]))
+    assert scores[0, 0] == pytest.approx(((sim.observed != UNKNOWN).sum() - known) / (sim.steps - steps))
+    # the second: one more rule decision after it
+    d2 = sim.decide()
+    sim.drive(d2, best_utility_frontier(d2))
+    assert scores[0, 1] == pytest.approx(((sim.observed != UNKNOWN).sum() - known) / (sim.steps - steps))
+    ro.restore(sim, state)
+
+
+def test_probe_replays_collected_episodes_and_tabulates(tmp_path):
+    cfg = ro.PROFILES["smoke"]
+    ro.collect(tmp_path / "data", cfg, progress=False)
+    md = la.probe([tmp_path / "data"], tmp_path / "out", la.ProbeConfig(horizon=2), progress=False)
+    info = json.loads((tmp_path / "out" / "probe.json").read_text())
+    names = [r["score"] for r in info["table"]]
+    assert names[0] == "utility" and names[-1] == "oracle (best G)"
+    assert "predicted, 2 decision(s)" in names
+    # the rule is the best-utility frontier: its one-step gain is 0 by definition
+    assert info["table"][0]["one_step_gain"] == 0.0
+    assert info["table"][-1]["one_step_gain"] >= max(r["one_step_gain"] for r in info["table"])
+    assert "| utility |" in md.read_text()
+    # resumable: a second run reads the finished episodes and writes the same table
+    again = la.probe([tmp_path / "data"], tmp_path / "out", la.ProbeConfig(horizon=2), progress=False)
+    assert json.loads((tmp_path / "out" / "probe.json").read_text())["table"] == info["table"]
+    assert again.read_text() == md.read_text()
+
+
+def test_a_replay_that_leaves_the_collected_episode_is_an_error(tmp_path):
+    cfg = ro.PROFILES["smoke"]
+    ro.collect(tmp_path / "data", cfg, progress=False)
+    f = tmp_path / "data" / "episode_0000.npz"
+    z = dict(np.load(f))
+    z["slots_n"] = z["slots_n"] + 1.0
+    np.savez(f, **z)
+    with pytest.raises(RuntimeError, match="left the collected episode at decision 0"):
+        la.probe([tmp_path / "data"], tmp_path / "out", la.ProbeConfig(horizon=1), progress=False)
+    assert la.main(["--data", str(tmp_path / "nothing"), "--out", str(tmp_path / "o")]) == 2
