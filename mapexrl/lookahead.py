@@ -37,11 +37,13 @@ from scipy.stats import spearmanr
 from .config import Config
 from .grid import OCCUPIED, UNKNOWN
 from .maps import Map
-from .planners import best_utility_frontier
+from .planners import Planner, UtilityGreedy, best_utility_frontier
 from .progress import tqdm
 from .registry import predictor_factory
 from .rl.plus_rollout import RolloutConfig, collection_maps
-from .rl.slots import SLOTS, plus_observation
+from .rl.plus_rollout import validate as ro_validate
+from .rl.slots import SLOTS, plus_observation, union_slots
+from .tables import mean_ci
 from .simulator import Simulator
 
 KINDS = ("predicted", "optimistic", "truth")
@@ -112,6 +114,62 @@ def lookahead_scores(isim: ImaginedSimulator, decision, frontiers, horizon: int)
                 d = isim.decide()
                 choice = best_utility_frontier(d) if d is not None else None
     return out
+
+
+class LookaheadPlanner(Planner):
+    """At each decision, the No-Pred+ slots' frontiers (the top 10 by utility, the rule's first)
+    scored by :func:`lookahead_scores` on the imagined map ``kind`` after ``horizon`` decisions;
+    the best one (ties: the rule's). ``kind="predicted"`` reads the prediction."""
+
+    def __init__(self, kind: str = "predicted", horizon: int = 1):
+        if kind not in KINDS or horizon < 1:
+            raise ValueError(f"kind must be one of {KINDS} and horizon >= 1, got {kind!r}, {horizon}")
+        self.kind, self.horizon = kind, horizon
+        self.name = f"lookahead_{kind}_{horizon}"
+        self.uses_prediction = kind == "predicted"
+        self._isim: ImaginedSimulator | None = None
+
+    def choose(self, decision) -> int:
+        sim = decision.sim
+        if self._isim is None or self._isim.real is not sim:
+            self._isim = ImaginedSimulator(sim)
+        ks = union_slots(decision, sim.cfg, SLOTS["no_pred_plus"]).index
+        ks = ks[ks >= 0]
+        self._isim.imagine(imagined_walls(sim, decision, self.kind))
+        score = lookahead_scores(self._isim, decision, ks, self.horizon)[:, -1]
+        return int(ks[int(np.argmax(score))])
+
+
+def validate_planners(kinds, horizons, out: str | Path, validation_starts: int = 6,
+                      progress: bool = True) -> Path:
+    """Lookahead planners beside the rule on the validation plans of MapExRL+ (rollout) (never a
+    test map), paired per start; writes ``validation.json`` and ``validation.md``."""
+    import torch
+    torch.set_num_threads(1)
+    rc = replace(RolloutConfig(), validation_starts=validation_starts)
+    planners: dict[str, Planner] = {"rule": UtilityGreedy()}
+    for kind in kinds:
+        for h in horizons:
+            pl = LookaheadPlanner(kind, h)
+            planners[pl.name] = pl
+    t0 = time.process_time()
+    rewards = ro_validate(planners, rc, progress)
+    rule = np.asarray(rewards["rule"])
+    rows = []
+    for name, r in rewards.items():
+        mean, half, n = mean_ci(np.asarray(r) - rule)
+        rows.append({"planner": name, "mean_reward": float(np.mean(r)), "minus_rule": mean,
+                     "minus_rule_ci95": half, "episodes": n})
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "validation.json").write_text(json.dumps(
+        {"rows": rows, "rewards": rewards, "validation_starts": validation_starts,
+         "cpu_s": time.process_time() - t0}, indent=1))
+    lines = ["| planner | mean reward | minus the rule (95 % CI) | episodes |", "|---|---|---|---|"]
+    lines += [f"| {r['planner']} | {r['mean_reward']:.1f} | {r['minus_rule']:+.1f} ± "
+              f"{r['minus_rule_ci95']:.1f} | {r['episodes']} |" for r in rows]
+    (out / "validation.md").write_text("\n".join(lines) + "\n")
+    return out / "validation.md"
 
 
 @dataclass(frozen=True)
@@ -251,16 +309,25 @@ def probe(data_dirs, out_dir, cfg: ProbeConfig = ProbeConfig(), data_dir=None,
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m mapexrl.lookahead", description=__doc__.split("\n")[0])
-    p.add_argument("--data", nargs="+", required=True, help="folders of collected rollout episodes")
+    p.add_argument("--data", nargs="+", help="folders of collected rollout episodes (the probe)")
     p.add_argument("--out", required=True)
     p.add_argument("--horizon", type=int, default=ProbeConfig.horizon)
     p.add_argument("--kinds", nargs="+", choices=KINDS, default=list(KINDS))
     p.add_argument("--max-episodes", type=int)
     p.add_argument("--data-dir", help="folder of KTH maps")
+    p.add_argument("--validate", type=int, nargs="+", metavar="HORIZON",
+                   help="instead of the probe: lookahead planners of these horizons beside the "
+                        "rule on the validation plans")
+    p.add_argument("--validation-starts", type=int, default=6)
     a = p.parse_args(argv)
     cfg = ProbeConfig(a.horizon, tuple(a.kinds), a.max_episodes)
     try:
-        print(f"wrote {probe(a.data, a.out, cfg, a.data_dir)}")
+        if a.validate:
+            print(f"wrote {validate_planners(a.kinds, a.validate, a.out, a.validation_starts)}")
+        elif not a.data:
+            raise ValueError("--data (the probe) or --validate is needed")
+        else:
+            print(f"wrote {probe(a.data, a.out, cfg, a.data_dir)}")
     except (FileNotFoundError, ValueError, RuntimeError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -109,3 +109,22 @@ def test_a_replay_that_leaves_the_collected_episode_is_an_error(tmp_path):
     with pytest.raises(RuntimeError, match="left the collected episode at decision 0"):
         la.probe([tmp_path / "data"], tmp_path / "out", la.ProbeConfig(horizon=1), progress=False)
     assert la.main(["--data", str(tmp_path / "nothing"), "--out", str(tmp_path / "o")]) == 2
+
+
+def test_lookahead_planner_takes_the_best_scored_frontier(sim):
+    from mapexrl.rl.slots import SLOTS, union_slots
+    d = sim.decide()
+    planner = la.LookaheadPlanner("truth", 1)
+    k = planner.choose(d)
+    ks = union_slots(d, sim.cfg, SLOTS["no_pred_plus"]).index
+    ks = ks[ks >= 0]
+    isim = la.ImaginedSimulator(sim)
+    isim.imagine(sim.map.ground_truth)
+    scores = la.lookahead_scores(isim, d, ks, 1)[:, 0]
+    assert k == ks[int(np.argmax(scores))] and d.candidate[k]
+    assert planner.name == "lookahead_truth_1" and not planner.uses_prediction
+    assert la.LookaheadPlanner("predicted", 2).uses_prediction
+    with pytest.raises(ValueError, match="kind"):
+        la.LookaheadPlanner("dream")
+    with pytest.raises(ValueError, match="horizon"):
+        la.LookaheadPlanner("truth", 0)
