@@ -47,6 +47,8 @@ from .tables import mean_ci
 from .simulator import Simulator
 
 KINDS = ("predicted", "optimistic", "truth")
+#: the imagined maps a robot can build (the planning-value benchmark scores these)
+LOOKAHEAD_SCORED = ("predicted", "optimistic")
 
 
 class ImaginedSimulator(Simulator):

@@ -88,6 +88,9 @@ class PlanningValueConfig:
     uncertainties: tuple[str, ...] = PREDICTION_UNCERTAINTIES
     """What the prediction score sums (``ScoringConfig.prediction_uncertainty``), each scored
     with every stop rule on the same decisions."""
+    lookahead_horizon: int = 0
+    """Also score the candidates by a lookahead of this many decisions on the imagined predicted
+    and optimistic maps (:mod:`mapexrl.lookahead`; 0: not scored); :func:`lookahead_figures`."""
 
 
 @dataclass
@@ -110,6 +113,8 @@ class DecisionSample:
     """int64 [C, 2] cells the same raycast visits on the ground truth (all, unknown now)."""
     free_unknown_mean_p: float = math.nan
     """Mean predicted wall probability on unknown, truly free building cells."""
+    lookahead: dict = field(default_factory=dict)
+    """imagined map kind -> float64 [C] lookahead score (``pv.lookahead_horizon`` > 0 only)."""
 
 
 def wrong_cells(mean: np.ndarray, observed: np.ndarray, metric: IoUMetric) -> np.ndarray:
@@ -181,7 +186,8 @@ def _predictor_for(spec: PredictorSpec, m: Map) -> Predictor:
 
 
 def _sample(sim: Simulator, d: Decision, raycasters: dict, truth: FrontierRaycaster,
-            lidar: Lidar, start_index: int, index: int) -> DecisionSample:
+            lidar: Lidar, start_index: int, index: int, lookahead_horizon: int = 0
+            ) -> DecisionSample:
     m = sim.map
     c = d.candidate
     wrong = wrong_cells(d.mean, d.observed, sim.metric)
@@ -201,6 +207,12 @@ def _sample(sim: Simulator, d: Decision, raycasters: dict, truth: FrontierRaycas
     free_unknown = (d.observed == UNKNOWN) & ~m.ground_truth & m.building_mask
     if free_unknown.any():
         s.free_unknown_mean_p = float(np.mean(d.mean[free_unknown]))
+    if lookahead_horizon:
+        from .lookahead import LOOKAHEAD_SCORED, ImaginedSimulator, imagined_walls, lookahead_scores
+        isim = ImaginedSimulator(sim)
+        for kind in LOOKAHEAD_SCORED:
+            isim.imagine(imagined_walls(sim, d, kind))
+            s.lookahead[kind] = lookahead_scores(isim, d, np.flatnonzero(c), lookahead_horizon)[:, -1]
     return s
 
 
@@ -235,7 +247,8 @@ def collect(predictor: PredictorSpec, maps_: Sequence[Map], starts: dict, cfg: C
                 break
             index = sim.decisions - 1
             if index % pv.decision_every == 0 and d.candidate.sum() >= pv.min_candidates:
-                samples.append(_sample(sim, d, raycasters, truth, lidar, i, index))
+                samples.append(_sample(sim, d, raycasters, truth, lidar, i, index,
+                                       pv.lookahead_horizon))
                 taken += 1
             sim.drive(d, planner.choose(d))
     return samples
@@ -275,6 +288,36 @@ def figures(samples: Sequence[DecisionSample], rule: str = "per_cell",
     }
 
 
+def lookahead_figures(samples: Sequence[DecisionSample], pv: PlanningValueConfig = PlanningValueConfig()
+                      ) -> dict[str, float]:
+    """For samples with lookahead scores: ``frontier_rank_rho_lookahead_<kind>`` and
+    ``frontier_rank_top1_lookahead_<kind>`` per imagined map, and
+    ``frontier_rank_lookahead_gap_ci_low`` (lower end of the paired bootstrap 95 % CI of
+    rho_lookahead_predicted - rho_utility); {} without them."""
+    samples = [s for s in samples if s.lookahead]
+    if not samples:
+        return {}
+    out: dict[str, float] = {}
+    rhos = {}
+    for kind in samples[0].lookahead:
+        rho, rho_u, top1 = [], [], []
+        for s in samples:
+            r = spearman(s.lookahead[kind], s.gain)
+            if not math.isnan(r):
+                rho.append(r)
+                rho_u.append(spearman(s.utility, s.gain))
+            t = top1_ratio(s.lookahead[kind], s.gain)
+            if not math.isnan(t):
+                top1.append(t)
+        rhos[kind] = (np.array(rho), np.array(rho_u))
+        out[f"frontier_rank_rho_lookahead_{kind}"] = float(np.mean(rho)) if rho else math.nan
+        out[f"frontier_rank_top1_lookahead_{kind}"] = float(np.mean(top1)) if top1 else math.nan
+    if "predicted" in rhos:
+        out["frontier_rank_lookahead_gap_ci_low"] = paired_bootstrap_ci(
+            *rhos["predicted"], pv.n_bootstrap, pv.seed)[0]
+    return out
+
+
 def planning_value(predictor: PredictorSpec = "ensemble", maps_: Sequence[Map] | None = None,
                    cfg: Config = Config(), pv: PlanningValueConfig = PlanningValueConfig(),
                    progress: bool = True) -> dict[tuple[str, str], dict[str, float]]:
@@ -286,8 +329,12 @@ def planning_value(predictor: PredictorSpec = "ensemble", maps_: Sequence[Map] |
         maps_ = maps_for("test").maps
     starts = load_eval_starts(maps_, n=pv.starts_per_map)
     samples = collect(predictor, maps_, starts, cfg, pv, progress)
-    return {(rule, unc): figures(samples, rule, pv, unc)
-            for rule in pv.stop_rules for unc in pv.uncertainties}
+    out = {(rule, unc): figures(samples, rule, pv, unc)
+           for rule in pv.stop_rules for unc in pv.uncertainties}
+    extra = lookahead_figures(samples, pv)
+    if extra:   # the same for every variant: with the defaults' figures only
+        out.setdefault(("per_cell", "total"), {}).update(extra)
+    return out
 
 
 def variant_suffix(rule: str, uncertainty: str) -> str:
@@ -321,8 +368,11 @@ def main(argv=None) -> int:
     ap.add_argument("--maps", default="test",
                     help="test (default), train, or generated:A-B (generated plans, seeds A..B-1)")
     ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    ap.add_argument("--lookahead", type=int, default=0, metavar="H",
+                    help="also score a lookahead of H decisions on imagined maps (mapexrl.lookahead)")
     args = ap.parse_args(argv)
-    result = planning_value(args.predictor, parse_maps(args.maps))
+    result = planning_value(args.predictor, parse_maps(args.maps),
+                            pv=PlanningValueConfig(lookahead_horizon=args.lookahead))
     for (rule, unc), figs in result.items():
         print(f"stop rule {rule}, uncertainty {unc}:")
         for k, v in figs.items():

@@ -176,6 +176,40 @@ def test_protocol_on_a_small_map(small_map):
     assert math.isnan(pv.figures(oracle, "per_cell", cfg)["frontier_rank_rho_prediction"])
 
 
+def test_lookahead_scores_ride_along_on_the_same_decisions(small_map):
+    from mapexrl.lookahead import ImaginedSimulator, imagined_walls, lookahead_scores
+    m = small_map
+    starts = {m.map_id: sample_starts(m, 1, seed=11)}
+    plain = pv.PlanningValueConfig(n_bootstrap=200, max_decisions=3)
+    cfg = pv.PlanningValueConfig(n_bootstrap=200, max_decisions=3, lookahead_horizon=1)
+    predictor = fixed_test_double(m)
+    without = pv.collect(predictor, [m], starts, pv=plain, progress=False)
+    samples = pv.collect(predictor, [m], starts, pv=cfg, progress=False)
+    assert len(samples) == len(without) > 0 and not without[0].lookahead
+    for a, b in zip(samples, without):   # the episodes are the same
+        np.testing.assert_array_equal(a.gain, b.gain)
+        assert set(a.lookahead) == {"predicted", "optimistic"}
+        assert all(len(v) == len(a.gain) and (v >= 0).all() for v in a.lookahead.values())
+    # the first sample's optimistic scores by hand
+    sim = Simulator(m, predictor)
+    sim.reset(tuple(starts[m.map_id][0]))
+    d = sim.decide()
+    while sim.decisions - 1 < samples[0].decision:   # the Nearest episode up to that decision
+        sim.drive(d, NearestFrontier().choose(d))
+        d = sim.decide()
+    d.path_m   # as in the benchmark: drives follow the distance field's paths (not A*'s)
+    isim = ImaginedSimulator(sim)
+    isim.imagine(imagined_walls(sim, d, "optimistic"))
+    np.testing.assert_allclose(samples[0].lookahead["optimistic"],
+                               lookahead_scores(isim, d, np.flatnonzero(d.candidate), 1)[:, 0])
+    figs = pv.lookahead_figures(samples, cfg)
+    assert set(figs) == {"frontier_rank_rho_lookahead_predicted", "frontier_rank_top1_lookahead_predicted",
+                         "frontier_rank_rho_lookahead_optimistic", "frontier_rank_top1_lookahead_optimistic",
+                         "frontier_rank_lookahead_gap_ci_low"}
+    assert all(-1 <= v <= 1 for v in figs.values())
+    assert pv.lookahead_figures(without, plain) == {}
+
+
 def test_variant_suffixes():
     assert pv.variant_suffix("per_cell", "total") == ""
     assert pv.variant_suffix("per_cell", "variance") == "_variance"
