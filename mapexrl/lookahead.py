@@ -37,14 +37,17 @@ from scipy.stats import spearmanr
 from .config import Config
 from .grid import OCCUPIED, UNKNOWN
 from .maps import Map
-from .planners import Planner, UtilityGreedy, best_utility_frontier
+from .planners import Planner, UtilityGreedy, best_utility_frontier, run_episode
 from .progress import tqdm
 from .registry import predictor_factory
+from .rl.plus import VALIDATION_STARTS_SEED, check_not_test
 from .rl.plus_rollout import RolloutConfig, collection_maps
 from .rl.plus_rollout import validate as ro_validate
 from .rl.slots import SLOTS, plus_observation, union_slots
 from .tables import mean_ci
 from .simulator import Simulator
+from .sources import generated_map
+from .starts import draw_eval_starts
 
 KINDS = ("predicted", "optimistic", "truth")
 #: the imagined maps a robot can build (the planning-value benchmark scores these)
@@ -143,19 +146,32 @@ class LookaheadPlanner(Planner):
 
 
 def validate_planners(kinds, horizons, out: str | Path, validation_starts: int = 6,
-                      progress: bool = True) -> Path:
-    """Lookahead planners beside the rule on the validation plans of MapExRL+ (rollout) (never a
-    test map), paired per start; writes ``validation.json`` and ``validation.md``."""
+                      plans: range | None = None, progress: bool = True) -> Path:
+    """Lookahead planners beside the rule, paired per start, on the validation plans of MapExRL+
+    (rollout), or on the generated plans of seeds ``plans`` (never a test or evaluation map:
+    checked); writes ``validation.json`` and ``validation.md``."""
     import torch
     torch.set_num_threads(1)
-    rc = replace(RolloutConfig(), validation_starts=validation_starts)
     planners: dict[str, Planner] = {"rule": UtilityGreedy()}
     for kind in kinds:
         for h in horizons:
             pl = LookaheadPlanner(kind, h)
             planners[pl.name] = pl
     t0 = time.process_time()
-    rewards = ro_validate(planners, rc, progress)
+    if plans is None:
+        rewards = ro_validate(planners, replace(RolloutConfig(), validation_starts=validation_starts),
+                              progress)
+    else:
+        maps = [generated_map(s) for s in plans]
+        check_not_test(maps)
+        starts = draw_eval_starts(maps, validation_starts, VALIDATION_STARTS_SEED)
+        factory = predictor_factory(RolloutConfig().predictor)
+        rewards = {name: [] for name in planners}
+        jobs = [(m, tuple(c)) for m in maps for c in starts[m.map_id]]
+        for m, cell in tqdm(jobs, desc="validation", disable=not progress, leave=False):
+            sim = Simulator(m, factory(m), Config())
+            for name, planner in planners.items():
+                rewards[name].append(float(run_episode(sim, planner, cell)["reward"]))
     rule = np.asarray(rewards["rule"])
     rows = []
     for name, r in rewards.items():
@@ -166,6 +182,7 @@ def validate_planners(kinds, horizons, out: str | Path, validation_starts: int =
     out.mkdir(parents=True, exist_ok=True)
     (out / "validation.json").write_text(json.dumps(
         {"rows": rows, "rewards": rewards, "validation_starts": validation_starts,
+         "plans": None if plans is None else [plans.start, plans.stop],
          "cpu_s": time.process_time() - t0}, indent=1))
     lines = ["| planner | mean reward | minus the rule (95 % CI) | episodes |", "|---|---|---|---|"]
     lines += [f"| {r['planner']} | {r['mean_reward']:.1f} | {r['minus_rule']:+.1f} ± "
@@ -321,11 +338,20 @@ def main(argv=None) -> int:
                    help="instead of the probe: lookahead planners of these horizons beside the "
                         "rule on the validation plans")
     p.add_argument("--validation-starts", type=int, default=6)
+    p.add_argument("--plans", help="validate on the generated plans of seeds A-B (A..B-1) "
+                                   "instead of the validation plans")
     a = p.parse_args(argv)
     cfg = ProbeConfig(a.horizon, tuple(a.kinds), a.max_episodes)
     try:
         if a.validate:
-            print(f"wrote {validate_planners(a.kinds, a.validate, a.out, a.validation_starts)}")
+            plans = None
+            if a.plans:
+                try:
+                    lo, hi = (int(x) for x in a.plans.split("-"))
+                except ValueError:
+                    raise ValueError(f"--plans {a.plans!r}: expected A-B (seeds A..B-1)") from None
+                plans = range(lo, hi)
+            print(f"wrote {validate_planners(a.kinds, a.validate, a.out, a.validation_starts, plans)}")
         elif not a.data:
             raise ValueError("--data (the probe) or --validate is needed")
         else:

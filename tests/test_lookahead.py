@@ -128,3 +128,12 @@ def test_lookahead_planner_takes_the_best_scored_frontier(sim):
         la.LookaheadPlanner("dream")
     with pytest.raises(ValueError, match="horizon"):
         la.LookaheadPlanner("truth", 0)
+
+
+def test_validation_refuses_evaluation_plans_and_bad_ranges(tmp_path, capsys):
+    from mapexrl.rl.plus import GENERATED_EVAL_SEEDS
+    s = GENERATED_EVAL_SEEDS.start
+    with pytest.raises(ValueError, match="test or evaluation maps"):
+        la.validate_planners(["optimistic"], [1], tmp_path, 1, plans=range(s, s + 1), progress=False)
+    assert la.main(["--validate", "1", "--plans", "12", "--out", str(tmp_path)]) == 2
+    assert "expected A-B" in capsys.readouterr().err
