@@ -191,6 +191,79 @@ def validate_planners(kinds, horizons, out: str | Path, validation_starts: int =
     return out / "validation.md"
 
 
+#: the committed Table II episodes whose maps and starts the test-map evaluation repeats
+TABLE_EPISODES = Path(__file__).resolve().parents[1] / "results" / "evaluation" / "ensemble" / "episodes.csv"
+
+
+def evaluate_on_table_starts(kind: str, horizon: int, out: str | Path, data_dir=None,
+                             worker: int = 0, workers: int = 1, progress: bool = True) -> Path:
+    """Run :class:`LookaheadPlanner` ``(kind, horizon)`` from the maps and starts of the committed
+    ``utility_greedy`` episodes of Table II (:data:`TABLE_EPISODES`; the 75 test episodes), with
+    the committed ensemble; one JSON row per episode in ``out`` (resumable; ``worker`` of
+    ``workers`` takes every workers-th episode). Nothing is chosen on these maps."""
+    import pandas as pd
+    import torch
+    from .evaluation import _map
+    from .registry import make_predictor
+    torch.set_num_threads(1)
+    table = pd.read_csv(TABLE_EPISODES)
+    base = table[table.method == "utility_greedy"].sort_values(["map", "start_index"])
+    if base.empty:
+        raise FileNotFoundError(f"{TABLE_EPISODES}: no utility_greedy episodes")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    planner = LookaheadPlanner(kind, horizon)
+    jobs = list(base.itertuples())[worker::workers]
+    for r in tqdm(jobs, desc=f"{planner.name} on the test starts", disable=not progress):
+        path = out / f"{planner.name}__{r.map}__{int(r.start_index):02d}.json"
+        if path.exists():
+            continue
+        m = _map(r.map, data_dir)
+        sim = Simulator(m, make_predictor("ensemble", m), Config())
+        c0 = time.process_time()
+        summary = run_episode(sim, planner, (int(r.start_row), int(r.start_col)))
+        row = {"method": planner.name, "map": r.map, "paper_name": r.paper_name,
+               "start_index": int(r.start_index), "reward": float(summary["reward"]),
+               "final_iou": float(summary["final_iou"]), "distance_m": float(summary["distance_m"]),
+               "decisions": int(summary["decisions"]), "cpu_s": time.process_time() - c0}
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(row, indent=1))
+        tmp.replace(path)
+    return out
+
+
+def paired_table(folders, out: str | Path, against=("utility_greedy", "mapex")) -> Path:
+    """Markdown: each lookahead planner's test-map reward beside the committed Table II rows of
+    ``against`` on the same episodes (paired mean difference and its 95 % CI, per map too)."""
+    import pandas as pd
+    rows = [json.loads(f.read_text()) for d in folders for f in sorted(Path(d).glob("*.json"))]
+    if not rows:
+        raise FileNotFoundError(f"no evaluated episodes in {list(folders)}")
+    mine = pd.DataFrame(rows)
+    table = pd.read_csv(TABLE_EPISODES)
+    lines = ["| planner | episodes | mean reward | " + " | ".join(f"minus {a} (95 % CI)" for a in against)
+             + " | per map (minus " + against[0] + ") |", "|---|---|---|" + "---|" * len(against) + "---|"]
+    for name, g in mine.groupby("method"):
+        cells = []
+        for a in against:
+            ref = table[table.method == a].set_index(["map", "start_index"]).reward
+            diff = g.set_index(["map", "start_index"]).reward - ref.reindex(
+                g.set_index(["map", "start_index"]).index)
+            mean, half, n = mean_ci(diff.to_numpy())
+            cells.append(f"{mean:+.1f} ± {half:.1f} (n = {n})")
+        ref0 = table[table.method == against[0]].set_index(["map", "start_index"]).reward
+        per_map = []
+        for (mp, paper), gm in g.groupby(["map", "paper_name"]):
+            d = gm.set_index(["map", "start_index"]).reward - ref0.reindex(gm.set_index(["map", "start_index"]).index)
+            per_map.append(f"{paper} {d.mean():+.0f} ({len(d)})")
+        lines.append(f"| {name} | {len(g)} | {g.reward.mean():.1f} | " + " | ".join(cells)
+                     + " | " + ", ".join(per_map) + " |")
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("\n".join(lines) + "\n")
+    return out
+
+
 @dataclass(frozen=True)
 class ProbeConfig:
     horizon: int = 3
@@ -338,12 +411,24 @@ def main(argv=None) -> int:
                    help="instead of the probe: lookahead planners of these horizons beside the "
                         "rule on the validation plans")
     p.add_argument("--validation-starts", type=int, default=6)
+    p.add_argument("--test-starts", nargs=2, metavar=("KIND", "HORIZON"),
+                   help="instead of the probe: run that lookahead planner from the 75 test "
+                        "starts of Table II (resumable; --worker/--workers split it)")
+    p.add_argument("--worker", type=int, default=0)
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--pair", nargs="+", metavar="FOLDER",
+                   help="instead of the probe: the paired table of --test-starts folders -> --out")
     p.add_argument("--plans", help="validate on the generated plans of seeds A-B (A..B-1) "
                                    "instead of the validation plans")
     a = p.parse_args(argv)
     cfg = ProbeConfig(a.horizon, tuple(a.kinds), a.max_episodes)
     try:
-        if a.validate:
+        if a.pair:
+            print(f"wrote {paired_table(a.pair, a.out)}")
+        elif a.test_starts:
+            kind, h = a.test_starts
+            print(f"wrote {evaluate_on_table_starts(kind, int(h), a.out, a.data_dir, a.worker, a.workers)}")
+        elif a.validate:
             plans = None
             if a.plans:
                 try:
