@@ -35,19 +35,20 @@ import numpy as np
 from scipy.stats import spearmanr
 
 from .config import Config
+from .evaluation import _map
 from .grid import OCCUPIED, UNKNOWN
 from .maps import Map
 from .planners import Planner, UtilityGreedy, best_utility_frontier, run_episode
 from .progress import tqdm
-from .registry import predictor_factory
+from .registry import make_predictor, predictor_factory
 from .rl.plus import VALIDATION_STARTS_SEED, check_not_test
 from .rl.plus_rollout import RolloutConfig, collection_maps
 from .rl.plus_rollout import validate as ro_validate
 from .rl.slots import SLOTS, plus_observation, union_slots
-from .tables import mean_ci
 from .simulator import Simulator
 from .sources import generated_map
 from .starts import draw_eval_starts
+from .tables import mean_ci
 
 KINDS = ("predicted", "optimistic", "truth")
 #: the imagined maps a robot can build (the planning-value benchmark scores these)
@@ -203,8 +204,6 @@ def evaluate_on_table_starts(kind: str, horizon: int, out: str | Path, data_dir=
     ``workers`` takes every workers-th episode). Nothing is chosen on these maps."""
     import pandas as pd
     import torch
-    from .evaluation import _map
-    from .registry import make_predictor
     torch.set_num_threads(1)
     table = pd.read_csv(TABLE_EPISODES)
     base = table[table.method == "utility_greedy"].sort_values(["map", "start_index"])

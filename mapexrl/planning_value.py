@@ -54,6 +54,7 @@ from .config import PREDICTION_STOP_RULES, PREDICTION_UNCERTAINTIES, Config
 from .evaluation import load_eval_starts
 from .grid import OCCUPIED, UNKNOWN
 from .lidar import Lidar
+from .lookahead import LOOKAHEAD_SCORED, ImaginedSimulator, imagined_walls, lookahead_scores
 from .maps import Map
 from .metrics import IoUMetric, dilate
 from .planners import NearestFrontier
@@ -208,7 +209,6 @@ def _sample(sim: Simulator, d: Decision, raycasters: dict, truth: FrontierRaycas
     if free_unknown.any():
         s.free_unknown_mean_p = float(np.mean(d.mean[free_unknown]))
     if lookahead_horizon:
-        from .lookahead import LOOKAHEAD_SCORED, ImaginedSimulator, imagined_walls, lookahead_scores
         isim = ImaginedSimulator(sim)
         for kind in LOOKAHEAD_SCORED:
             isim.imagine(imagined_walls(sim, d, kind))
