@@ -231,7 +231,7 @@ def evaluate_on_table_starts(kind: str, horizon: int, out: str | Path, data_dir=
     return out
 
 
-def paired_table(folders, out: str | Path, against=("utility_greedy", "mapex")) -> Path:
+def paired_table(folders, out: str | Path, against=("utility_greedy", "mapex", "mapexrl_plus")) -> Path:
     """Markdown: each lookahead planner's test-map reward beside the committed Table II rows of
     ``against`` on the same episodes (paired mean difference and its 95 % CI, per map too)."""
     import pandas as pd

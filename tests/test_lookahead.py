@@ -137,3 +137,30 @@ def test_validation_refuses_evaluation_plans_and_bad_ranges(tmp_path, capsys):
         la.validate_planners(["optimistic"], [1], tmp_path, 1, plans=range(s, s + 1), progress=False)
     assert la.main(["--validate", "1", "--plans", "12", "--out", str(tmp_path)]) == 2
     assert "expected A-B" in capsys.readouterr().err
+
+
+def test_test_start_runs_are_resumable_rows_of_the_planner(tmp_path, monkeypatch, small_map):
+    from mapexrl.planners import run_episode
+    start = tuple(int(v) for v in sample_starts(small_map, 1, seed=5)[0])
+    table = tmp_path / "episodes.csv"
+    table.write_text("method,map,paper_name,start_index,start_row,start_col,reward\n"
+                     f"utility_greedy,{small_map.map_id},Map 9,0,{start[0]},{start[1]},100.0\n"
+                     f"mapex,{small_map.map_id},Map 9,0,{start[0]},{start[1]},50.0\n")
+    monkeypatch.setattr(la, "TABLE_EPISODES", table)
+    monkeypatch.setattr(la, "_map", lambda map_id, data_dir: small_map)
+    monkeypatch.setattr(la, "make_predictor", lambda name, m: informative_double(m))
+    out = la.evaluate_on_table_starts("optimistic", 1, tmp_path / "runs", progress=False)
+    (row_file,) = out.glob("*.json")
+    row = json.loads(row_file.read_text())
+    expected = run_episode(Simulator(small_map, informative_double(small_map)),
+                           la.LookaheadPlanner("optimistic", 1), start)["reward"]
+    assert row["reward"] == pytest.approx(expected) and row["method"] == "lookahead_optimistic_1"
+    stamp = row_file.stat().st_mtime_ns
+    la.evaluate_on_table_starts("optimistic", 1, tmp_path / "runs", progress=False)
+    assert row_file.stat().st_mtime_ns == stamp   # a finished episode is not run again
+    md = la.paired_table([out], tmp_path / "paired.md", against=("utility_greedy", "mapex")).read_text()
+    line = [l for l in md.splitlines() if l.startswith("| lookahead_optimistic_1")][0]
+    assert f"{row['reward'] - 100.0:+.1f} ± " in line and f"{row['reward'] - 50.0:+.1f} ± " in line
+    assert "Map 9" in line
+    with pytest.raises(FileNotFoundError, match="no evaluated episodes"):
+        la.paired_table([tmp_path / "nothing"], tmp_path / "p.md")
