@@ -196,28 +196,35 @@ def validate_planners(kinds, horizons, out: str | Path, validation_starts: int =
 TABLE_EPISODES = Path(__file__).resolve().parents[1] / "results" / "evaluation" / "ensemble" / "episodes.csv"
 
 
+def _table_map(map_id: str, data_dir) -> Map:
+    """A map of an evaluation table: a generated plan by its seed (``gen_<seed>``) or a KTH map."""
+    return generated_map(int(map_id[4:])) if map_id.startswith("gen_") else _map(map_id, data_dir)
+
+
 def evaluate_on_table_starts(kind: str, horizon: int, out: str | Path, data_dir=None,
-                             worker: int = 0, workers: int = 1, progress: bool = True) -> Path:
+                             worker: int = 0, workers: int = 1, progress: bool = True,
+                             table: str | Path | None = None) -> Path:
     """Run :class:`LookaheadPlanner` ``(kind, horizon)`` from the maps and starts of the committed
-    ``utility_greedy`` episodes of Table II (:data:`TABLE_EPISODES`; the 75 test episodes), with
-    the committed ensemble; one JSON row per episode in ``out`` (resumable; ``worker`` of
-    ``workers`` takes every workers-th episode). Nothing is chosen on these maps."""
+    ``utility_greedy`` episodes of ``table`` (default :data:`TABLE_EPISODES`, Table II's 75 test
+    episodes), with the committed ensemble; one JSON row per episode in ``out`` (resumable;
+    ``worker`` of ``workers`` takes every workers-th episode). Nothing is chosen on these maps."""
     import pandas as pd
     import torch
     torch.set_num_threads(1)
-    table = pd.read_csv(TABLE_EPISODES)
-    base = table[table.method == "utility_greedy"].sort_values(["map", "start_index"])
+    table = Path(TABLE_EPISODES if table is None else table)
+    rows = pd.read_csv(table)
+    base = rows[rows.method == "utility_greedy"].sort_values(["map", "start_index"])
     if base.empty:
-        raise FileNotFoundError(f"{TABLE_EPISODES}: no utility_greedy episodes")
+        raise FileNotFoundError(f"{table}: no utility_greedy episodes")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     planner = LookaheadPlanner(kind, horizon)
     jobs = list(base.itertuples())[worker::workers]
-    for r in tqdm(jobs, desc=f"{planner.name} on the test starts", disable=not progress):
+    for r in tqdm(jobs, desc=f"{planner.name} from {table.parent.name}'s starts", disable=not progress):
         path = out / f"{planner.name}__{r.map}__{int(r.start_index):02d}.json"
         if path.exists():
             continue
-        m = _map(r.map, data_dir)
+        m = _table_map(r.map, data_dir)
         sim = Simulator(m, make_predictor("ensemble", m), Config())
         c0 = time.process_time()
         summary = run_episode(sim, planner, (int(r.start_row), int(r.start_col)))
@@ -231,15 +238,17 @@ def evaluate_on_table_starts(kind: str, horizon: int, out: str | Path, data_dir=
     return out
 
 
-def paired_table(folders, out: str | Path, against=("utility_greedy", "mapex", "mapexrl_plus")) -> Path:
-    """Markdown: each lookahead planner's test-map reward beside the committed Table II rows of
-    ``against`` on the same episodes (paired mean difference and its 95 % CI, per map too)."""
+def paired_table(folders, out: str | Path, against=("utility_greedy", "mapex", "mapexrl_plus"),
+                 table: str | Path | None = None) -> Path:
+    """Markdown: each lookahead planner's reward beside the committed rows of ``against`` in
+    ``table`` (default: Table II's) on the same episodes (paired mean difference and its 95 % CI,
+    per map too)."""
     import pandas as pd
     rows = [json.loads(f.read_text()) for d in folders for f in sorted(Path(d).glob("*.json"))]
     if not rows:
         raise FileNotFoundError(f"no evaluated episodes in {list(folders)}")
     mine = pd.DataFrame(rows)
-    table = pd.read_csv(TABLE_EPISODES)
+    table = pd.read_csv(TABLE_EPISODES if table is None else table)
     lines = ["| planner | episodes | mean reward | " + " | ".join(f"minus {a} (95 % CI)" for a in against)
              + " | per map (minus " + against[0] + ") |", "|---|---|---|" + "---|" * len(against) + "---|"]
     for name, g in mine.groupby("method"):
@@ -252,9 +261,9 @@ def paired_table(folders, out: str | Path, against=("utility_greedy", "mapex", "
             cells.append(f"{mean:+.1f} ± {half:.1f} (n = {n})")
         ref0 = table[table.method == against[0]].set_index(["map", "start_index"]).reward
         per_map = []
-        for (mp, paper), gm in g.groupby(["map", "paper_name"]):
+        for (mp, paper), gm in g.fillna({"paper_name": ""}).groupby(["map", "paper_name"]):
             d = gm.set_index(["map", "start_index"]).reward - ref0.reindex(gm.set_index(["map", "start_index"]).index)
-            per_map.append(f"{paper} {d.mean():+.0f} ({len(d)})")
+            per_map.append(f"{paper or mp} {d.mean():+.0f} ({len(d)})")
         lines.append(f"| {name} | {len(g)} | {g.reward.mean():.1f} | " + " | ".join(cells)
                      + " | " + ", ".join(per_map) + " |")
     out = Path(out)
@@ -411,8 +420,11 @@ def main(argv=None) -> int:
                         "rule on the validation plans")
     p.add_argument("--validation-starts", type=int, default=6)
     p.add_argument("--test-starts", nargs=2, metavar=("KIND", "HORIZON"),
-                   help="instead of the probe: run that lookahead planner from the 75 test "
-                        "starts of Table II (resumable; --worker/--workers split it)")
+                   help="instead of the probe: run that lookahead planner from the starts of "
+                        "--table (default: Table II's 75 test episodes; resumable; "
+                        "--worker/--workers split it)")
+    p.add_argument("--table", help="episodes.csv whose utility_greedy maps and starts --test-starts "
+                                   "repeats and --pair compares with (default: Table II's)")
     p.add_argument("--worker", type=int, default=0)
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--pair", nargs="+", metavar="FOLDER",
@@ -423,10 +435,10 @@ def main(argv=None) -> int:
     cfg = ProbeConfig(a.horizon, tuple(a.kinds), a.max_episodes)
     try:
         if a.pair:
-            print(f"wrote {paired_table(a.pair, a.out)}")
+            print(f"wrote {paired_table(a.pair, a.out, table=a.table)}")
         elif a.test_starts:
             kind, h = a.test_starts
-            print(f"wrote {evaluate_on_table_starts(kind, int(h), a.out, a.data_dir, a.worker, a.workers)}")
+            print(f"wrote {evaluate_on_table_starts(kind, int(h), a.out, a.data_dir, a.worker, a.workers, table=a.table)}")
         elif a.validate:
             plans = None
             if a.plans:
