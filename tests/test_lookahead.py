@@ -147,7 +147,7 @@ def test_test_start_runs_are_resumable_rows_of_the_planner(tmp_path, monkeypatch
                      f"utility_greedy,{small_map.map_id},Map 9,0,{start[0]},{start[1]},100.0\n"
                      f"mapex,{small_map.map_id},Map 9,0,{start[0]},{start[1]},50.0\n")
     monkeypatch.setattr(la, "TABLE_EPISODES", table)
-    monkeypatch.setattr(la, "_map", lambda map_id, data_dir: small_map)
+    monkeypatch.setattr(la, "_table_map", lambda map_id, data_dir: small_map)
     monkeypatch.setattr(la, "make_predictor", lambda name, m: informative_double(m))
     out = la.evaluate_on_table_starts("optimistic", 1, tmp_path / "runs", progress=False)
     (row_file,) = out.glob("*.json")
@@ -164,3 +164,11 @@ def test_test_start_runs_are_resumable_rows_of_the_planner(tmp_path, monkeypatch
     assert "Map 9" in line
     with pytest.raises(FileNotFoundError, match="no evaluated episodes"):
         la.paired_table([tmp_path / "nothing"], tmp_path / "p.md")
+
+
+def test_table_maps_are_generated_plans_by_seed_or_kth_maps(monkeypatch):
+    from mapexrl.sources import generated_map
+    m = la._table_map("gen_70000", None)
+    np.testing.assert_array_equal(m.ground_truth, generated_map(70000).ground_truth)
+    monkeypatch.setattr(la, "_map", lambda map_id, data_dir: ("kth", map_id, data_dir))
+    assert la._table_map("50052750", "/maps") == ("kth", "50052750", "/maps")
