@@ -261,7 +261,8 @@ def paired_table(folders, out: str | Path, against=("utility_greedy", "mapex", "
             cells.append(f"{mean:+.1f} ± {half:.1f} (n = {n})")
         ref0 = table[table.method == against[0]].set_index(["map", "start_index"]).reward
         per_map = []
-        for (mp, paper), gm in g.fillna({"paper_name": ""}).groupby(["map", "paper_name"]):
+        for (mp, paper), gm in g.assign(paper_name=g.paper_name.astype("string").fillna("")).groupby(
+                ["map", "paper_name"]):
             d = gm.set_index(["map", "start_index"]).reward - ref0.reindex(gm.set_index(["map", "start_index"]).index)
             per_map.append(f"{paper or mp} {d.mean():+.0f} ({len(d)})")
         lines.append(f"| {name} | {len(g)} | {g.reward.mean():.1f} | " + " | ".join(cells)
