@@ -172,3 +172,18 @@ def test_table_maps_are_generated_plans_by_seed_or_kth_maps(monkeypatch):
     np.testing.assert_array_equal(m.ground_truth, generated_map(70000).ground_truth)
     monkeypatch.setattr(la, "_map", lambda map_id, data_dir: ("kth", map_id, data_dir))
     assert la._table_map("50052750", "/maps") == ("kth", "50052750", "/maps")
+
+
+def test_a_lookahead_episode_is_reproducible_and_leaves_no_trace_in_the_real_world(small_map):
+    from mapexrl.planners import run_episode
+    start = tuple(int(v) for v in sample_starts(small_map, 1, seed=6)[0])
+    runs = []
+    for _ in range(2):
+        sim = Simulator(small_map, informative_double(small_map))
+        summary = run_episode(sim, la.LookaheadPlanner("predicted", 2), start)
+        runs.append((summary["reward"], np.asarray(sim.log.trajectory), sim.observed.copy()))
+        # the real simulator's world is the real map (the imagined one never replaces it)
+        assert sim.map is small_map
+    assert runs[0][0] == runs[1][0]
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+    np.testing.assert_array_equal(runs[0][2], runs[1][2])
