@@ -42,7 +42,7 @@ from .planners import Planner, UtilityGreedy, best_utility_frontier, run_episode
 from .progress import tqdm
 from .registry import make_predictor, predictor_factory
 from .rl.plus import VALIDATION_STARTS_SEED, check_not_test
-from .rl.plus_rollout import RolloutConfig, collection_maps
+from .rl.plus_rollout import RolloutConfig, collection_maps, paired_rewards
 from .rl.plus_rollout import validate as ro_validate
 from .rl.slots import SLOTS, plus_observation, union_slots
 from .simulator import Simulator
@@ -166,13 +166,7 @@ def validate_planners(kinds, horizons, out: str | Path, validation_starts: int =
         maps = [generated_map(s) for s in plans]
         check_not_test(maps)
         starts = draw_eval_starts(maps, validation_starts, VALIDATION_STARTS_SEED)
-        factory = predictor_factory(RolloutConfig().predictor)
-        rewards = {name: [] for name in planners}
-        jobs = [(m, tuple(c)) for m in maps for c in starts[m.map_id]]
-        for m, cell in tqdm(jobs, desc="validation", disable=not progress, leave=False):
-            sim = Simulator(m, factory(m), Config())
-            for name, planner in planners.items():
-                rewards[name].append(float(run_episode(sim, planner, cell)["reward"]))
+        rewards = paired_rewards(planners, maps, starts, RolloutConfig().predictor, progress)
     rule = np.asarray(rewards["rule"])
     rows = []
     for name, r in rewards.items():
@@ -251,20 +245,19 @@ def paired_table(folders, out: str | Path, against=("utility_greedy", "mapex", "
     table = pd.read_csv(TABLE_EPISODES if table is None else table)
     lines = ["| planner | episodes | mean reward | " + " | ".join(f"minus {a} (95 % CI)" for a in against)
              + " | per map (minus " + against[0] + ") |", "|---|---|---|" + "---|" * len(against) + "---|"]
+    key = ["map", "start_index"]
+    refs = {a: table[table.method == a].set_index(key).reward for a in against}
     for name, g in mine.groupby("method"):
+        g = g.assign(paper_name=g.paper_name.astype("string").fillna(""))
+        mine_r = g.set_index(key).reward
+        diffs = {a: mine_r - ref.reindex(mine_r.index) for a, ref in refs.items()}
         cells = []
         for a in against:
-            ref = table[table.method == a].set_index(["map", "start_index"]).reward
-            diff = g.set_index(["map", "start_index"]).reward - ref.reindex(
-                g.set_index(["map", "start_index"]).index)
-            mean, half, n = mean_ci(diff.to_numpy())
+            mean, half, n = mean_ci(diffs[a].to_numpy())
             cells.append(f"{mean:+.1f} ± {half:.1f} (n = {n})")
-        ref0 = table[table.method == against[0]].set_index(["map", "start_index"]).reward
-        per_map = []
-        for (mp, paper), gm in g.assign(paper_name=g.paper_name.astype("string").fillna("")).groupby(
-                ["map", "paper_name"]):
-            d = gm.set_index(["map", "start_index"]).reward - ref0.reindex(gm.set_index(["map", "start_index"]).index)
-            per_map.append(f"{paper or mp} {d.mean():+.0f} ({len(d)})")
+        first = diffs[against[0]]
+        per_map = [f"{paper or mp} {first.loc[gm.set_index(key).index].mean():+.0f} ({len(gm)})"
+                   for (mp, paper), gm in g.groupby(["map", "paper_name"])]
         lines.append(f"| {name} | {len(g)} | {g.reward.mean():.1f} | " + " | ".join(cells)
                      + " | " + ", ".join(per_map) + " |")
     out = Path(out)

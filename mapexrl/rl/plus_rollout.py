@@ -386,7 +386,14 @@ def validate(planners: dict[str, Planner], cfg: RolloutConfig, progress: bool = 
     maps, starts = validation_maps(PlusConfig(validation_maps=cfg.validation_maps,
                                               validation_starts=cfg.validation_starts,
                                               validation_size_m=cfg.generated_size_m))
-    factory = predictor_factory(cfg.predictor)
+    return paired_rewards(planners, maps, starts, cfg.predictor, progress)
+
+
+def paired_rewards(planners: dict[str, Planner], maps, starts: dict, predictor: str,
+                   progress: bool = True) -> dict:
+    """Every planner from every start of ``starts`` (map id -> cells) on ``maps``, one simulator
+    per start: ``{name: [reward per start]}``, paired across the planners."""
+    factory = predictor_factory(predictor)
     out: dict[str, list] = {name: [] for name in planners}
     jobs = [(m, tuple(c)) for m in maps for c in starts[m.map_id]]
     for m, cell in tqdm(jobs, desc="validation", disable=not progress, leave=False):
