@@ -11,7 +11,13 @@ imagined LiDAR revealed per step driven. Three imagined maps:
 
 - ``predicted``: observed walls plus predicted walls (the prediction plans);
 - ``optimistic``: observed walls only, the unknown taken as free (no prediction: the baseline);
-- ``truth``: the real walls (an upper bound for this scoring; not available to a robot).
+- ``truth``: the real walls (an upper bound for this scoring; not available to a robot);
+- ``confident``: observed walls plus the unknown cells with mean >= :data:`CONFIDENT_WALL`
+  (only the prediction's confident walls).
+
+:func:`validate_held_out_buildings` validates the planners on real buildings that the predictor
+has not seen (the KTH training maps, each predicted by its building-held-out ensemble), the
+closest a validation gets to the test maps without using them.
 
 The probe (:func:`probe`) replays the collected episodes of the rollout learner on their maps
 with their predictor (``config.json`` of each folder; the decisions are deterministic, so the
@@ -46,11 +52,16 @@ from .rl.plus_rollout import RolloutConfig, collection_maps, paired_rewards
 from .rl.plus_rollout import validate as ro_validate
 from .rl.slots import SLOTS, plus_observation, union_slots
 from .simulator import Simulator
-from .sources import generated_map
+from .sources import generated_map, maps_for
 from .starts import draw_eval_starts
 from .tables import mean_ci
 
-KINDS = ("predicted", "optimistic", "truth")
+KINDS = ("predicted", "optimistic", "truth", "confident")
+#: the probe's imagined maps (its default)
+PROBE_KINDS = KINDS[:3]
+#: ``confident``: only the unknown cells with ensemble mean >= this become imagined walls (the
+#: predictor's wall threshold is 0.35; a stricter one keeps the prediction's blurry guesses out)
+CONFIDENT_WALL = 0.6
 #: the imagined maps a robot can build (the planning-value benchmark scores these)
 LOOKAHEAD_SCORED = ("predicted", "optimistic")
 
@@ -93,8 +104,9 @@ def imagined_walls(sim: Simulator, decision, kind: str) -> np.ndarray:
     if kind == "truth":
         return sim.map.ground_truth
     walls = sim.observed == OCCUPIED
-    if kind == "predicted":
-        walls = walls | ((sim.observed == UNKNOWN) & (decision.mean >= sim.predictor.wall_threshold))
+    if kind in ("predicted", "confident"):
+        threshold = sim.predictor.wall_threshold if kind == "predicted" else CONFIDENT_WALL
+        walls = walls | ((sim.observed == UNKNOWN) & (decision.mean >= threshold))
     elif kind != "optimistic":
         raise ValueError(f"imagined map must be one of {KINDS}, got {kind!r}")
     return walls
@@ -146,6 +158,36 @@ class LookaheadPlanner(Planner):
         return int(ks[int(np.argmax(score))])
 
 
+def lookahead_planners(kinds, horizons) -> dict[str, Planner]:
+    """The rule, then one :class:`LookaheadPlanner` per kind and horizon, by name."""
+    planners: dict[str, Planner] = {"rule": UtilityGreedy()}
+    for kind in kinds:
+        for h in horizons:
+            pl = LookaheadPlanner(kind, h)
+            planners[pl.name] = pl
+    return planners
+
+
+def write_validation(rewards: dict, out: str | Path, **meta) -> Path:
+    """``validation.json`` (every reward, ``meta``) and ``validation.md`` (each planner's paired
+    mean minus the rule, 95 % CI) in ``out``."""
+    rule = np.asarray(rewards["rule"])
+    rows = []
+    for name, r in rewards.items():
+        mean, half, n = mean_ci(np.asarray(r) - rule)
+        rows.append({"planner": name, "mean_reward": float(np.mean(r)), "minus_rule": mean,
+                     "minus_rule_ci95": half, "episodes": n})
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "validation.json").write_text(json.dumps({"rows": rows, "rewards": rewards, **meta},
+                                                    indent=1))
+    lines = ["| planner | mean reward | minus the rule (95 % CI) | episodes |", "|---|---|---|---|"]
+    lines += [f"| {r['planner']} | {r['mean_reward']:.1f} | {r['minus_rule']:+.1f} ± "
+              f"{r['minus_rule_ci95']:.1f} | {r['episodes']} |" for r in rows]
+    (out / "validation.md").write_text("\n".join(lines) + "\n")
+    return out / "validation.md"
+
+
 def validate_planners(kinds, horizons, out: str | Path, validation_starts: int = 6,
                       plans: range | None = None, progress: bool = True) -> Path:
     """Lookahead planners beside the rule, paired per start, on the validation plans of MapExRL+
@@ -153,11 +195,7 @@ def validate_planners(kinds, horizons, out: str | Path, validation_starts: int =
     checked); writes ``validation.json`` and ``validation.md``."""
     import torch
     torch.set_num_threads(1)
-    planners: dict[str, Planner] = {"rule": UtilityGreedy()}
-    for kind in kinds:
-        for h in horizons:
-            pl = LookaheadPlanner(kind, h)
-            planners[pl.name] = pl
+    planners = lookahead_planners(kinds, horizons)
     t0 = time.process_time()
     if plans is None:
         rewards = ro_validate(planners, replace(RolloutConfig(), validation_starts=validation_starts),
@@ -167,23 +205,60 @@ def validate_planners(kinds, horizons, out: str | Path, validation_starts: int =
         check_not_test(maps)
         starts = draw_eval_starts(maps, validation_starts, VALIDATION_STARTS_SEED)
         rewards = paired_rewards(planners, maps, starts, RolloutConfig().predictor, progress)
-    rule = np.asarray(rewards["rule"])
+    return write_validation(rewards, out, validation_starts=validation_starts,
+                            plans=None if plans is None else [plans.start, plans.stop],
+                            cpu_s=time.process_time() - t0)
+
+
+#: the predictor of the held-out-building validation: for each map, the ensemble that never saw
+#: any floor of its building
+HELD_OUT_PREDICTOR = "ensemble_held_out"
+
+
+def validate_held_out_buildings(kinds, horizons, out: str | Path, starts_per_map: int = 3,
+                                data_dir=None, progress: bool = True) -> Path:
+    """Lookahead planners beside the rule on the nine KTH *training* maps, each predicted by the
+    ensemble trained without its building (:data:`HELD_OUT_PREDICTOR`): real buildings that the
+    predictor has not seen, as on the test maps, without touching a test map (checked). Starts:
+    ``starts_per_map`` per map, drawn with MapExRL+'s validation seed. One JSON file per start in
+    ``out/episodes`` (resumable: a finished start is not rerun), then ``validation.json``/``.md``
+    with the per-map means."""
+    import torch
+    torch.set_num_threads(1)
+    maps = maps_for("train", data_dir, allow_generated=False).maps
+    check_not_test(maps)
+    planners = lookahead_planners(kinds, horizons)
+    starts = draw_eval_starts(maps, starts_per_map, VALIDATION_STARTS_SEED)
+    factory = predictor_factory(HELD_OUT_PREDICTOR)
+    folder = Path(out) / "episodes"
+    folder.mkdir(parents=True, exist_ok=True)
+    jobs = [(m, i, tuple(int(v) for v in c)) for m in maps for i, c in enumerate(starts[m.map_id])]
     rows = []
-    for name, r in rewards.items():
-        mean, half, n = mean_ci(np.asarray(r) - rule)
-        rows.append({"planner": name, "mean_reward": float(np.mean(r)), "minus_rule": mean,
-                     "minus_rule_ci95": half, "episodes": n})
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "validation.json").write_text(json.dumps(
-        {"rows": rows, "rewards": rewards, "validation_starts": validation_starts,
-         "plans": None if plans is None else [plans.start, plans.stop],
-         "cpu_s": time.process_time() - t0}, indent=1))
-    lines = ["| planner | mean reward | minus the rule (95 % CI) | episodes |", "|---|---|---|---|"]
-    lines += [f"| {r['planner']} | {r['mean_reward']:.1f} | {r['minus_rule']:+.1f} ± "
-              f"{r['minus_rule_ci95']:.1f} | {r['episodes']} |" for r in rows]
-    (out / "validation.md").write_text("\n".join(lines) + "\n")
-    return out / "validation.md"
+    for m, i, cell in tqdm(jobs, desc="held-out-building validation", disable=not progress):
+        path = folder / f"{m.map_id}__{i:02d}.json"
+        if path.exists():
+            row = json.loads(path.read_text())
+            if set(row["rewards"]) >= set(planners):
+                rows.append(row)
+                continue
+        sim = Simulator(m, factory(m), Config())
+        row = {"map": m.map_id, "start_index": i, "start": list(cell), "rewards": {}, "cpu_s": {}}
+        for name, planner in planners.items():
+            c0 = time.process_time()
+            row["rewards"][name] = float(run_episode(sim, planner, cell)["reward"])
+            row["cpu_s"][name] = time.process_time() - c0
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(row, indent=1))
+        tmp.replace(path)
+        rows.append(row)
+    rewards = {name: [r["rewards"][name] for r in rows] for name in planners}
+    per_map = {m.map_id: {name: float(np.mean([r["rewards"][name] - r["rewards"]["rule"]
+                                               for r in rows if r["map"] == m.map_id]))
+                          for name in planners} for m in maps}
+    cpu = {name: float(sum(r["cpu_s"][name] for r in rows)) for name in planners}
+    return write_validation(rewards, out, predictor=HELD_OUT_PREDICTOR,
+                            starts_per_map=starts_per_map, maps=[m.map_id for m in maps],
+                            minus_rule_per_map=per_map, cpu_s=cpu)
 
 
 #: the committed Table II episodes whose maps and starts the test-map evaluation repeats
@@ -269,7 +344,7 @@ def paired_table(folders, out: str | Path, against=("utility_greedy", "mapex", "
 @dataclass(frozen=True)
 class ProbeConfig:
     horizon: int = 3
-    kinds: tuple[str, ...] = KINDS
+    kinds: tuple[str, ...] = PROBE_KINDS
     max_episodes: int | None = None
     threads: int = 1
 
@@ -406,13 +481,16 @@ def main(argv=None) -> int:
     p.add_argument("--data", nargs="+", help="folders of collected rollout episodes (the probe)")
     p.add_argument("--out", required=True)
     p.add_argument("--horizon", type=int, default=ProbeConfig.horizon)
-    p.add_argument("--kinds", nargs="+", choices=KINDS, default=list(KINDS))
+    p.add_argument("--kinds", nargs="+", choices=KINDS, default=list(PROBE_KINDS))
     p.add_argument("--max-episodes", type=int)
     p.add_argument("--data-dir", help="folder of KTH maps")
     p.add_argument("--validate", type=int, nargs="+", metavar="HORIZON",
                    help="instead of the probe: lookahead planners of these horizons beside the "
                         "rule on the validation plans")
     p.add_argument("--validation-starts", type=int, default=6)
+    p.add_argument("--held-out-buildings", action="store_true",
+                   help="with --validate: on the nine KTH training maps, each predicted by the "
+                        "ensemble trained without its building (--validation-starts per map)")
     p.add_argument("--test-starts", nargs=2, metavar=("KIND", "HORIZON"),
                    help="instead of the probe: run that lookahead planner from the starts of "
                         "--table (default: Table II's 75 test episodes; resumable; "
@@ -435,6 +513,11 @@ def main(argv=None) -> int:
             print(f"wrote {evaluate_on_table_starts(kind, int(h), a.out, a.data_dir, a.worker, a.workers, table=a.table)}")
         elif a.validate:
             plans = None
+            if a.held_out_buildings:
+                if a.plans:
+                    raise ValueError("--held-out-buildings and --plans exclude each other")
+                print(f"wrote {validate_held_out_buildings(a.kinds, a.validate, a.out, a.validation_starts, a.data_dir)}")
+                return 0
             if a.plans:
                 try:
                     lo, hi = (int(x) for x in a.plans.split("-"))

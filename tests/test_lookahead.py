@@ -41,6 +41,10 @@ def test_imagined_maps_keep_what_was_observed(small_map):
     np.testing.assert_array_equal(predicted[~unknown], optimistic[~unknown])
     np.testing.assert_array_equal(predicted[unknown], d.mean[unknown] >= sim.predictor.wall_threshold)
     assert predicted[unknown].any() and not predicted[unknown].all()
+    confident = la.imagined_walls(sim, d, "confident")
+    np.testing.assert_array_equal(confident[~unknown], optimistic[~unknown])
+    np.testing.assert_array_equal(confident[unknown], d.mean[unknown] >= la.CONFIDENT_WALL)
+    assert confident[unknown].sum() <= predicted[unknown].sum()
     with pytest.raises(ValueError, match="imagined map"):
         la.imagined_walls(sim, d, "dream")
 
@@ -187,3 +191,48 @@ def test_a_lookahead_episode_is_reproducible_and_leaves_no_trace_in_the_real_wor
     assert runs[0][0] == runs[1][0]
     np.testing.assert_array_equal(runs[0][1], runs[1][1])
     np.testing.assert_array_equal(runs[0][2], runs[1][2])
+
+
+def test_held_out_building_validation_pairs_every_planner_per_start_and_resumes(
+        tmp_path, monkeypatch, small_map):
+    from types import SimpleNamespace
+    from mapexrl.planners import UtilityGreedy, run_episode
+    monkeypatch.setattr(la, "maps_for", lambda split, data_dir, allow_generated: (
+        SimpleNamespace(maps=[small_map]) if split == "train" and not allow_generated else None))
+    asked = []
+    monkeypatch.setattr(la, "predictor_factory",
+                        lambda name: asked.append(name) or informative_double)
+    md = la.validate_held_out_buildings(["optimistic"], [1], tmp_path, starts_per_map=2,
+                                        progress=False)
+    assert asked == [la.HELD_OUT_PREDICTOR]
+    info = json.loads((tmp_path / "validation.json").read_text())
+    starts = la.draw_eval_starts([small_map], 2, la.VALIDATION_STARTS_SEED)[small_map.map_id]
+    for name, planner in [("rule", UtilityGreedy()), ("lookahead_optimistic_1", la.LookaheadPlanner("optimistic", 1))]:
+        want = [run_episode(Simulator(small_map, informative_double(small_map)), planner,
+                            tuple(int(v) for v in c))["reward"] for c in starts]
+        assert info["rewards"][name] == pytest.approx(want)
+    diff = np.mean(np.subtract(info["rewards"]["lookahead_optimistic_1"], info["rewards"]["rule"]))
+    assert info["minus_rule_per_map"][small_map.map_id]["lookahead_optimistic_1"] == pytest.approx(diff)
+    assert f"{diff:+.1f} ± " in md.read_text()
+    files = sorted((tmp_path / "episodes").glob("*.json"))
+    assert len(files) == 2
+    stamps = [f.stat().st_mtime_ns for f in files]
+    la.validate_held_out_buildings(["optimistic"], [1], tmp_path, starts_per_map=2, progress=False)
+    assert [f.stat().st_mtime_ns for f in files] == stamps   # finished starts are not rerun
+    # a start file without a newly asked planner is rerun
+    la.validate_held_out_buildings(["optimistic", "confident"], [1], tmp_path, starts_per_map=2,
+                                   progress=False)
+    info = json.loads((tmp_path / "validation.json").read_text())
+    assert set(info["rewards"]) == {"rule", "lookahead_optimistic_1", "lookahead_confident_1"}
+
+
+def test_held_out_building_validation_refuses_test_maps_and_plans(tmp_path, monkeypatch, capsys):
+    from types import SimpleNamespace
+    from mapexrl.maps import split_ids
+    test_map = SimpleNamespace(map_id=split_ids("test")[0])
+    monkeypatch.setattr(la, "maps_for", lambda *a, **k: SimpleNamespace(maps=[test_map]))
+    with pytest.raises(ValueError, match="test or evaluation maps"):
+        la.validate_held_out_buildings(["optimistic"], [1], tmp_path, progress=False)
+    assert la.main(["--validate", "1", "--held-out-buildings", "--plans", "1-2",
+                    "--out", str(tmp_path)]) == 2
+    assert "exclude each other" in capsys.readouterr().err
