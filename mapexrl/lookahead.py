@@ -59,6 +59,9 @@ from .tables import mean_ci
 KINDS = ("predicted", "optimistic", "truth", "confident")
 #: the probe's imagined maps (its default)
 PROBE_KINDS = KINDS[:3]
+#: the planners' kinds: an imagined map, or ``blend``, the mean of the ``predicted`` and
+#: ``optimistic`` scores (the expected cells per step when either world is as likely)
+PLANNER_KINDS = KINDS + ("blend",)
 #: ``confident``: only the unknown cells with ensemble mean >= this become imagined walls (the
 #: predictor's wall threshold is 0.35; a stricter one keeps the prediction's blurry guesses out)
 CONFIDENT_WALL = 0.6
@@ -140,11 +143,12 @@ class LookaheadPlanner(Planner):
     the best one (ties: the rule's). ``kind="predicted"`` reads the prediction."""
 
     def __init__(self, kind: str = "predicted", horizon: int = 1):
-        if kind not in KINDS or horizon < 1:
-            raise ValueError(f"kind must be one of {KINDS} and horizon >= 1, got {kind!r}, {horizon}")
+        if kind not in PLANNER_KINDS or horizon < 1:
+            raise ValueError(f"kind must be one of {PLANNER_KINDS} and horizon >= 1, got {kind!r}, "
+                             f"{horizon}")
         self.kind, self.horizon = kind, horizon
         self.name = f"lookahead_{kind}_{horizon}"
-        self.uses_prediction = kind == "predicted"
+        self.uses_prediction = kind in ("predicted", "confident", "blend")
         self._isim: ImaginedSimulator | None = None
 
     def choose(self, decision) -> int:
@@ -153,8 +157,11 @@ class LookaheadPlanner(Planner):
             self._isim = ImaginedSimulator(sim)
         ks = union_slots(decision, sim.cfg, SLOTS["no_pred_plus"]).index
         ks = ks[ks >= 0]
-        self._isim.imagine(imagined_walls(sim, decision, self.kind))
-        score = lookahead_scores(self._isim, decision, ks, self.horizon)[:, -1]
+        score = np.zeros(len(ks))
+        worlds = ("predicted", "optimistic") if self.kind == "blend" else (self.kind,)
+        for kind in worlds:
+            self._isim.imagine(imagined_walls(sim, decision, kind))
+            score += lookahead_scores(self._isim, decision, ks, self.horizon)[:, -1] / len(worlds)
         return int(ks[int(np.argmax(score))])
 
 
@@ -221,7 +228,7 @@ def validate_held_out_buildings(kinds, horizons, out: str | Path, starts_per_map
     ensemble trained without its building (:data:`HELD_OUT_PREDICTOR`): real buildings that the
     predictor has not seen, as on the test maps, without touching a test map (checked). Starts:
     ``starts_per_map`` per map, drawn with MapExRL+'s validation seed. One JSON file per start in
-    ``out/episodes`` (resumable: a finished start is not rerun), then ``validation.json``/``.md``
+    ``out/episodes`` (resumable: a planner already run from a start is not rerun), then ``validation.json``/``.md``
     with the per-map means."""
     import torch
     torch.set_num_threads(1)
@@ -236,14 +243,15 @@ def validate_held_out_buildings(kinds, horizons, out: str | Path, starts_per_map
     rows = []
     for m, i, cell in tqdm(jobs, desc="held-out-building validation", disable=not progress):
         path = folder / f"{m.map_id}__{i:02d}.json"
-        if path.exists():
-            row = json.loads(path.read_text())
-            if set(row["rewards"]) >= set(planners):
-                rows.append(row)
-                continue
+        row = json.loads(path.read_text()) if path.exists() else {
+            "map": m.map_id, "start_index": i, "start": list(cell), "rewards": {}, "cpu_s": {}}
+        todo = [name for name in planners if name not in row["rewards"]]
+        if not todo:
+            rows.append(row)
+            continue
         sim = Simulator(m, factory(m), Config())
-        row = {"map": m.map_id, "start_index": i, "start": list(cell), "rewards": {}, "cpu_s": {}}
-        for name, planner in planners.items():
+        for name in todo:
+            planner = planners[name]
             c0 = time.process_time()
             row["rewards"][name] = float(run_episode(sim, planner, cell)["reward"])
             row["cpu_s"][name] = time.process_time() - c0
@@ -481,7 +489,7 @@ def main(argv=None) -> int:
     p.add_argument("--data", nargs="+", help="folders of collected rollout episodes (the probe)")
     p.add_argument("--out", required=True)
     p.add_argument("--horizon", type=int, default=ProbeConfig.horizon)
-    p.add_argument("--kinds", nargs="+", choices=KINDS, default=list(PROBE_KINDS))
+    p.add_argument("--kinds", nargs="+", choices=PLANNER_KINDS, default=list(PROBE_KINDS))
     p.add_argument("--max-episodes", type=int)
     p.add_argument("--data-dir", help="folder of KTH maps")
     p.add_argument("--validate", type=int, nargs="+", metavar="HORIZON",

@@ -128,6 +128,12 @@ def test_lookahead_planner_takes_the_best_scored_frontier(sim):
     assert k == ks[int(np.argmax(scores))] and d.candidate[k]
     assert planner.name == "lookahead_truth_1" and not planner.uses_prediction
     assert la.LookaheadPlanner("predicted", 2).uses_prediction
+    # blend: the mean of the predicted and the optimistic scores
+    mean = np.zeros(len(ks))
+    for kind in ("predicted", "optimistic"):
+        isim.imagine(la.imagined_walls(sim, d, kind))
+        mean += la.lookahead_scores(isim, d, ks, 1)[:, 0] / 2
+    assert la.LookaheadPlanner("blend", 1).choose(d) == ks[int(np.argmax(mean))]
     with pytest.raises(ValueError, match="kind"):
         la.LookaheadPlanner("dream")
     with pytest.raises(ValueError, match="horizon"):
@@ -219,11 +225,13 @@ def test_held_out_building_validation_pairs_every_planner_per_start_and_resumes(
     stamps = [f.stat().st_mtime_ns for f in files]
     la.validate_held_out_buildings(["optimistic"], [1], tmp_path, starts_per_map=2, progress=False)
     assert [f.stat().st_mtime_ns for f in files] == stamps   # finished starts are not rerun
-    # a start file without a newly asked planner is rerun
+    # a newly asked planner runs from every start; what was run is kept
     la.validate_held_out_buildings(["optimistic", "confident"], [1], tmp_path, starts_per_map=2,
                                    progress=False)
-    info = json.loads((tmp_path / "validation.json").read_text())
-    assert set(info["rewards"]) == {"rule", "lookahead_optimistic_1", "lookahead_confident_1"}
+    again = json.loads((tmp_path / "validation.json").read_text())
+    assert set(again["rewards"]) == {"rule", "lookahead_optimistic_1", "lookahead_confident_1"}
+    assert again["rewards"]["rule"] == info["rewards"]["rule"]
+    assert again["cpu_s"]["rule"] == info["cpu_s"]["rule"]
 
 
 def test_held_out_building_validation_refuses_test_maps_and_plans(tmp_path, monkeypatch, capsys):
