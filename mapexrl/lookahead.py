@@ -43,10 +43,10 @@ from scipy.stats import spearmanr
 from .config import Config
 from .evaluation import _map
 from .grid import OCCUPIED, UNKNOWN
-from .maps import Map
+from .maps import Map, building_of
 from .planners import Planner, UtilityGreedy, best_utility_frontier, run_episode
 from .progress import tqdm
-from .registry import make_predictor, predictor_factory
+from .registry import ensemble, make_predictor, predictor_factory
 from .rl.plus import VALIDATION_STARTS_SEED, check_not_test
 from .rl.plus_rollout import RolloutConfig, collection_maps, paired_rewards
 from .rl.plus_rollout import validate as ro_validate
@@ -222,11 +222,30 @@ def validate_planners(kinds, horizons, out: str | Path, validation_starts: int =
 HELD_OUT_PREDICTOR = "ensemble_held_out"
 
 
+def held_out_factory(root: str | Path | None = None):
+    """``map -> predictor``: the ensemble of ``root/<the map's building>`` (default: the committed
+    building-held-out ensembles, :data:`HELD_OUT_PREDICTOR`); a clear error when one is missing."""
+    if root is None:
+        return predictor_factory(HELD_OUT_PREDICTOR)
+    root = Path(root)
+
+    def factory(m: Map):
+        folder = root / str(building_of(m.map_id))
+        if not (folder / "manifest.json").exists():
+            raise FileNotFoundError(f"{folder}: no ensemble held out from the building of map "
+                                    f"{m.map_id} (train it with python -m mapexrl.prediction."
+                                    f"finetune --held-out-building {building_of(m.map_id)} --out {folder})")
+        return ensemble(folder)
+    return factory
+
+
 def validate_held_out_buildings(kinds, horizons, out: str | Path, starts_per_map: int = 3,
-                                data_dir=None, progress: bool = True) -> Path:
+                                data_dir=None, progress: bool = True,
+                                held_out_root: str | Path | None = None) -> Path:
     """Lookahead planners beside the rule on the nine KTH *training* maps, each predicted by the
-    ensemble trained without its building (:data:`HELD_OUT_PREDICTOR`): real buildings that the
-    predictor has not seen, as on the test maps, without touching a test map (checked). Starts:
+    ensemble trained without its building (:data:`HELD_OUT_PREDICTOR`, or those under
+    ``held_out_root``, one folder per building): real buildings that the predictor has not seen,
+    as on the test maps, without touching a test map (checked). Starts:
     ``starts_per_map`` per map, drawn with MapExRL+'s validation seed. One JSON file per start in
     ``out/episodes`` (resumable: a planner already run from a start is not rerun), then ``validation.json``/``.md``
     with the per-map means."""
@@ -236,7 +255,7 @@ def validate_held_out_buildings(kinds, horizons, out: str | Path, starts_per_map
     check_not_test(maps)
     planners = lookahead_planners(kinds, horizons)
     starts = draw_eval_starts(maps, starts_per_map, VALIDATION_STARTS_SEED)
-    factory = predictor_factory(HELD_OUT_PREDICTOR)
+    factory = held_out_factory(held_out_root)
     folder = Path(out) / "episodes"
     folder.mkdir(parents=True, exist_ok=True)
     jobs = [(m, i, tuple(int(v) for v in c)) for m in maps for i, c in enumerate(starts[m.map_id])]
@@ -264,7 +283,8 @@ def validate_held_out_buildings(kinds, horizons, out: str | Path, starts_per_map
                                                for r in rows if r["map"] == m.map_id]))
                           for name in planners} for m in maps}
     cpu = {name: float(sum(r["cpu_s"][name] for r in rows)) for name in planners}
-    return write_validation(rewards, out, predictor=HELD_OUT_PREDICTOR,
+    return write_validation(rewards, out, predictor=HELD_OUT_PREDICTOR if held_out_root is None
+                            else f"{held_out_root}/<building>",
                             starts_per_map=starts_per_map, maps=[m.map_id for m in maps],
                             minus_rule_per_map=per_map, cpu_s=cpu)
 
@@ -499,6 +519,9 @@ def main(argv=None) -> int:
     p.add_argument("--held-out-buildings", action="store_true",
                    help="with --validate: on the nine KTH training maps, each predicted by the "
                         "ensemble trained without its building (--validation-starts per map)")
+    p.add_argument("--held-out-root", help="with --held-out-buildings: the folder of those "
+                                           "ensembles, one per building (default: the committed "
+                                           "weights/predictor_held_out)")
     p.add_argument("--test-starts", nargs=2, metavar=("KIND", "HORIZON"),
                    help="instead of the probe: run that lookahead planner from the starts of "
                         "--table (default: Table II's 75 test episodes; resumable; "
@@ -524,7 +547,7 @@ def main(argv=None) -> int:
             if a.held_out_buildings:
                 if a.plans:
                     raise ValueError("--held-out-buildings and --plans exclude each other")
-                print(f"wrote {validate_held_out_buildings(a.kinds, a.validate, a.out, a.validation_starts, a.data_dir)}")
+                print(f"wrote {validate_held_out_buildings(a.kinds, a.validate, a.out, a.validation_starts, a.data_dir, held_out_root=a.held_out_root)}")
                 return 0
             if a.plans:
                 try:
