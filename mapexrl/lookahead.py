@@ -46,7 +46,7 @@ from .grid import OCCUPIED, UNKNOWN
 from .maps import Map, building_of
 from .planners import Planner, UtilityGreedy, best_utility_frontier, run_episode
 from .progress import tqdm
-from .registry import ensemble, make_predictor, predictor_factory
+from .registry import ensemble, make_planner, make_predictor, predictor_factory
 from .rl.plus import VALIDATION_STARTS_SEED, check_not_test
 from .rl.plus_rollout import RolloutConfig, collection_maps, paired_rewards
 from .rl.plus_rollout import validate as ro_validate
@@ -165,13 +165,18 @@ class LookaheadPlanner(Planner):
         return int(ks[int(np.argmax(score))])
 
 
-def lookahead_planners(kinds, horizons) -> dict[str, Planner]:
-    """The rule, then one :class:`LookaheadPlanner` per kind and horizon, by name."""
+def lookahead_planners(kinds, horizons, methods=()) -> dict[str, Planner]:
+    """The rule, then one :class:`LookaheadPlanner` per kind and horizon, then the evaluation
+    CLI's ``methods`` (:func:`~mapexrl.registry.make_planner`), by name."""
     planners: dict[str, Planner] = {"rule": UtilityGreedy()}
     for kind in kinds:
         for h in horizons:
             pl = LookaheadPlanner(kind, h)
             planners[pl.name] = pl
+    for name in methods:
+        if name in planners or name == "utility_greedy":
+            raise ValueError(f"method {name!r} is already among the planners")
+        planners[name] = make_planner(name)
     return planners
 
 
@@ -241,11 +246,12 @@ def held_out_factory(root: str | Path | None = None):
 
 def validate_held_out_buildings(kinds, horizons, out: str | Path, starts_per_map: int = 3,
                                 data_dir=None, progress: bool = True,
-                                held_out_root: str | Path | None = None) -> Path:
+                                held_out_root: str | Path | None = None, methods=()) -> Path:
     """Lookahead planners beside the rule on the nine KTH *training* maps, each predicted by the
     ensemble trained without its building (:data:`HELD_OUT_PREDICTOR`, or those under
     ``held_out_root``, one folder per building): real buildings that the predictor has not seen,
-    as on the test maps, without touching a test map (checked). Starts:
+    as on the test maps, without touching a test map (checked); ``methods``: evaluation methods
+    run beside them (e.g. ``mapex``, ``mapexrl_plus``). Starts:
     ``starts_per_map`` per map, drawn with MapExRL+'s validation seed. One JSON file per start in
     ``out/episodes`` (resumable: a planner already run from a start is not rerun), then ``validation.json``/``.md``
     with the per-map means."""
@@ -253,7 +259,7 @@ def validate_held_out_buildings(kinds, horizons, out: str | Path, starts_per_map
     torch.set_num_threads(1)
     maps = maps_for("train", data_dir, allow_generated=False).maps
     check_not_test(maps)
-    planners = lookahead_planners(kinds, horizons)
+    planners = lookahead_planners(kinds, horizons, methods)
     starts = draw_eval_starts(maps, starts_per_map, VALIDATION_STARTS_SEED)
     factory = held_out_factory(held_out_root)
     folder = Path(out) / "episodes"
@@ -519,6 +525,8 @@ def main(argv=None) -> int:
     p.add_argument("--held-out-buildings", action="store_true",
                    help="with --validate: on the nine KTH training maps, each predicted by the "
                         "ensemble trained without its building (--validation-starts per map)")
+    p.add_argument("--methods", nargs="+", default=[],
+                   help="with --held-out-buildings: evaluation methods to run beside the planners")
     p.add_argument("--held-out-root", help="with --held-out-buildings: the folder of those "
                                            "ensembles, one per building (default: the committed "
                                            "weights/predictor_held_out)")
@@ -547,7 +555,7 @@ def main(argv=None) -> int:
             if a.held_out_buildings:
                 if a.plans:
                     raise ValueError("--held-out-buildings and --plans exclude each other")
-                print(f"wrote {validate_held_out_buildings(a.kinds, a.validate, a.out, a.validation_starts, a.data_dir, held_out_root=a.held_out_root)}")
+                print(f"wrote {validate_held_out_buildings(a.kinds, a.validate, a.out, a.validation_starts, a.data_dir, held_out_root=a.held_out_root, methods=a.methods)}")
                 return 0
             if a.plans:
                 try:

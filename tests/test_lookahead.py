@@ -228,8 +228,17 @@ def test_held_out_building_validation_pairs_every_planner_per_start_and_resumes(
     # a newly asked planner runs from every start; what was run is kept
     la.validate_held_out_buildings(["optimistic", "confident"], [1], tmp_path, starts_per_map=2,
                                    progress=False)
+    la.validate_held_out_buildings(["optimistic", "confident"], [1], tmp_path, starts_per_map=2,
+                                   progress=False, methods=["nearest"])
     again = json.loads((tmp_path / "validation.json").read_text())
-    assert set(again["rewards"]) == {"rule", "lookahead_optimistic_1", "lookahead_confident_1"}
+    assert set(again["rewards"]) == {"rule", "lookahead_optimistic_1", "lookahead_confident_1",
+                                     "nearest"}
+    from mapexrl.registry import make_planner
+    assert again["rewards"]["nearest"] == pytest.approx(
+        [run_episode(Simulator(small_map, informative_double(small_map)), make_planner("nearest"),
+                     tuple(int(v) for v in c))["reward"] for c in starts])
+    with pytest.raises(ValueError, match="already among"):
+        la.lookahead_planners(["optimistic"], [1], ["utility_greedy"])
     assert again["rewards"]["rule"] == info["rewards"]["rule"]
     assert again["cpu_s"]["rule"] == info["cpu_s"]["rule"]
 
