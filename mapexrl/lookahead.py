@@ -253,8 +253,9 @@ def validate_held_out_buildings(kinds, horizons, out: str | Path, starts_per_map
     as on the test maps, without touching a test map (checked); ``methods``: evaluation methods
     run beside them (e.g. ``mapex``, ``mapexrl_plus``). Starts:
     ``starts_per_map`` per map, drawn with MapExRL+'s validation seed. One JSON file per start in
-    ``out/episodes`` (resumable: a planner already run from a start is not rerun), then ``validation.json``/``.md``
-    with the per-map means."""
+    ``out/episodes`` (resumable: a planner already run from a start is not rerun; a folder run
+    with other predictors is an error), then ``validation.json``/``.md`` with the per-map
+    means."""
     import torch
     torch.set_num_threads(1)
     maps = maps_for("train", data_dir, allow_generated=False).maps
@@ -262,6 +263,7 @@ def validate_held_out_buildings(kinds, horizons, out: str | Path, starts_per_map
     planners = lookahead_planners(kinds, horizons, methods)
     starts = draw_eval_starts(maps, starts_per_map, VALIDATION_STARTS_SEED)
     factory = held_out_factory(held_out_root)
+    label = HELD_OUT_PREDICTOR if held_out_root is None else f"{held_out_root}/<building>"
     folder = Path(out) / "episodes"
     folder.mkdir(parents=True, exist_ok=True)
     jobs = [(m, i, tuple(int(v) for v in c)) for m in maps for i, c in enumerate(starts[m.map_id])]
@@ -269,7 +271,11 @@ def validate_held_out_buildings(kinds, horizons, out: str | Path, starts_per_map
     for m, i, cell in tqdm(jobs, desc="held-out-building validation", disable=not progress):
         path = folder / f"{m.map_id}__{i:02d}.json"
         row = json.loads(path.read_text()) if path.exists() else {
-            "map": m.map_id, "start_index": i, "start": list(cell), "rewards": {}, "cpu_s": {}}
+            "map": m.map_id, "start_index": i, "start": list(cell), "predictor": label,
+            "rewards": {}, "cpu_s": {}}
+        if row.get("predictor", HELD_OUT_PREDICTOR) != label:
+            raise ValueError(f"{path}: run with the predictor {row.get('predictor')!r}, not "
+                             f"{label!r}; use another --out")
         todo = [name for name in planners if name not in row["rewards"]]
         if not todo:
             rows.append(row)
@@ -289,8 +295,7 @@ def validate_held_out_buildings(kinds, horizons, out: str | Path, starts_per_map
                                                for r in rows if r["map"] == m.map_id]))
                           for name in planners} for m in maps}
     cpu = {name: float(sum(r["cpu_s"][name] for r in rows)) for name in planners}
-    return write_validation(rewards, out, predictor=HELD_OUT_PREDICTOR if held_out_root is None
-                            else f"{held_out_root}/<building>",
+    return write_validation(rewards, out, predictor=label,
                             starts_per_map=starts_per_map, maps=[m.map_id for m in maps],
                             minus_rule_per_map=per_map, cpu_s=cpu)
 

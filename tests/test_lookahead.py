@@ -237,6 +237,10 @@ def test_held_out_building_validation_pairs_every_planner_per_start_and_resumes(
     assert again["rewards"]["nearest"] == pytest.approx(
         [run_episode(Simulator(small_map, informative_double(small_map)), make_planner("nearest"),
                      tuple(int(v) for v in c))["reward"] for c in starts])
+    (tmp_path / "other").mkdir()
+    with pytest.raises(ValueError, match="use another --out"):
+        la.validate_held_out_buildings(["optimistic"], [1], tmp_path, starts_per_map=2,
+                                       progress=False, held_out_root=tmp_path / "other")
     with pytest.raises(ValueError, match="already among"):
         la.lookahead_planners(["optimistic"], [1], ["utility_greedy"])
     assert again["rewards"]["rule"] == info["rewards"]["rule"]
