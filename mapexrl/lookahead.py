@@ -40,9 +40,11 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import spearmanr
 
+from . import artifacts
 from .config import Config
 from .evaluation import _map
-from .grid import OCCUPIED, UNKNOWN
+from .imagined import (CONFIDENT_WALL, KINDS, LOOKAHEAD_SCORED, PLANNER_KINDS,  # noqa: F401
+                       PROBE_KINDS, ImaginedSimulator, imagined_walls, lookahead_scores)
 from .maps import Map, building_of
 from .planners import Planner, UtilityGreedy, best_utility_frontier, run_episode
 from .progress import tqdm
@@ -55,87 +57,6 @@ from .simulator import Simulator
 from .sources import generated_map, maps_for
 from .starts import draw_eval_starts
 from .tables import mean_ci
-
-KINDS = ("predicted", "optimistic", "truth", "confident")
-#: the probe's imagined maps (its default)
-PROBE_KINDS = KINDS[:3]
-#: the planners' kinds: an imagined map, or ``blend``, the mean of the ``predicted`` and
-#: ``optimistic`` scores (the expected cells per step when either world is as likely)
-PLANNER_KINDS = KINDS + ("blend",)
-#: ``confident``: only the unknown cells with ensemble mean >= this become imagined walls (the
-#: predictor's wall threshold is 0.35; a stricter one keeps the prediction's blurry guesses out)
-CONFIDENT_WALL = 0.6
-#: the imagined maps a robot can build (the planning-value benchmark scores these)
-LOOKAHEAD_SCORED = ("predicted", "optimistic")
-
-
-class ImaginedSimulator(Simulator):
-    """A simulator on an imagined wall map that copies a real simulator's state: no predictor,
-    no IoU (nor its stop); the real simulator's keep-out region (the building's exterior)."""
-
-    def __init__(self, real: Simulator):
-        cfg = real.cfg
-        super().__init__(real.map, real.predictor, replace(
-            cfg, episode=replace(cfg.episode, iou_every_k_steps=0)))
-        self.real = real
-        self.keep_out = real.keep_out
-
-    def predict(self):
-        mean = (self.observed == OCCUPIED).astype(np.float32)
-        return mean, np.zeros_like(mean)
-
-    def evaluate_iou(self, mean=None) -> float:
-        return 0.0
-
-    def imagine(self, walls: np.ndarray) -> None:
-        """Take the wall map ``walls`` (bool, the real map's shape) as the world."""
-        self.map = replace(self.real.map, ground_truth=walls)
-
-    def copy_state(self) -> None:
-        """Put the real simulator's episode state into this one."""
-        r = self.real
-        self.observed = r.observed.copy()
-        self.pose, self.remaining_budget, self.steps = r.pose, r.remaining_budget, r.steps
-        self.decisions, self.distance_m = r.decisions, r.distance_m
-        self.failed_goals = set(r.failed_goals)
-        self.done, self.end_reason, self.final_iou = False, None, None
-        self.log = type(r.log)()
-
-
-def imagined_walls(sim: Simulator, decision, kind: str) -> np.ndarray:
-    """bool [H, W]: the walls of the imagined map ``kind`` (module docstring)."""
-    if kind == "truth":
-        return sim.map.ground_truth
-    walls = sim.observed == OCCUPIED
-    if kind in ("predicted", "confident"):
-        threshold = sim.predictor.wall_threshold if kind == "predicted" else CONFIDENT_WALL
-        walls = walls | ((sim.observed == UNKNOWN) & (decision.mean >= threshold))
-    elif kind != "optimistic":
-        raise ValueError(f"imagined map must be one of {KINDS}, got {kind!r}")
-    return walls
-
-
-def lookahead_scores(isim: ImaginedSimulator, decision, frontiers, horizon: int) -> np.ndarray:
-    """float64 [len(frontiers), horizon]: for each frontier, the cells revealed per step driven
-    after 1..horizon decisions of "drive there, then the rule" on ``isim``'s imagined map (the
-    last value repeats once the imagined episode ends)."""
-    out = np.zeros((len(frontiers), horizon))
-    for i, k in enumerate(frontiers):
-        isim.copy_state()
-        known0, steps0 = int((isim.observed != UNKNOWN).sum()), isim.steps
-        d, choice = decision, int(k)
-        for h in range(horizon):
-            if d is None:
-                out[i, h:] = out[i, h - 1] if h else 0.0
-                break
-            isim.drive(d, choice)
-            gained = int((isim.observed != UNKNOWN).sum()) - known0
-            out[i, h] = gained / max(isim.steps - steps0, 1)
-            if h + 1 < horizon:
-                d = isim.decide()
-                choice = best_utility_frontier(d) if d is not None else None
-    return out
-
 
 class LookaheadPlanner(Planner):
     """At each decision, the No-Pred+ slots' frontiers (the top 10 by utility, the rule's first)
@@ -174,9 +95,11 @@ def lookahead_planners(kinds, horizons, methods=()) -> dict[str, Planner]:
             pl = LookaheadPlanner(kind, h)
             planners[pl.name] = pl
     for name in methods:
-        if name in planners or name == "utility_greedy":
+        planner = make_planner(name)
+        key = planner.name if ":" in name else name  # package.module:Class -> its own name
+        if key in planners or key == "utility_greedy":
             raise ValueError(f"method {name!r} is already among the planners")
-        planners[name] = make_planner(name)
+        planners[key] = planner
     return planners
 
 
@@ -309,13 +232,15 @@ def _table_map(map_id: str, data_dir) -> Map:
     return generated_map(int(map_id[4:])) if map_id.startswith("gen_") else _map(map_id, data_dir)
 
 
-def evaluate_on_table_starts(kind: str, horizon: int, out: str | Path, data_dir=None,
+def evaluate_on_table_starts(kind: str | None, horizon: int | None, out: str | Path, data_dir=None,
                              worker: int = 0, workers: int = 1, progress: bool = True,
-                             table: str | Path | None = None) -> Path:
-    """Run :class:`LookaheadPlanner` ``(kind, horizon)`` from the maps and starts of the committed
-    ``utility_greedy`` episodes of ``table`` (default :data:`TABLE_EPISODES`, Table II's 75 test
-    episodes), with the committed ensemble; one JSON row per episode in ``out`` (resumable;
-    ``worker`` of ``workers`` takes every workers-th episode). Nothing is chosen on these maps."""
+                             table: str | Path | None = None, method: str | None = None) -> Path:
+    """Run :class:`LookaheadPlanner` ``(kind, horizon)`` (or the evaluation method ``method``, e.g.
+    ``mapexrl.rl.plus_lookahead:MapExRLPlusLookaheadPlanner``) from the maps and starts of the
+    committed ``utility_greedy`` episodes of ``table`` (default :data:`TABLE_EPISODES`, Table II's
+    75 test episodes), with the committed ensemble; one JSON row per episode in ``out``
+    (resumable; ``worker`` of ``workers`` takes every workers-th episode; a trained policy's file
+    hash is in each row). Nothing is chosen on these maps."""
     import pandas as pd
     import torch
     torch.set_num_threads(1)
@@ -326,11 +251,15 @@ def evaluate_on_table_starts(kind: str, horizon: int, out: str | Path, data_dir=
         raise FileNotFoundError(f"{table}: no utility_greedy episodes")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    planner = LookaheadPlanner(kind, horizon)
+    planner = make_planner(method) if method else LookaheadPlanner(kind, horizon)
+    policy = getattr(planner, "policy_path", None)
+    policy_sha = artifacts.content_sha([policy]) if policy else ""
     jobs = list(base.itertuples())[worker::workers]
     for r in tqdm(jobs, desc=f"{planner.name} from {table.parent.name}'s starts", disable=not progress):
         path = out / f"{planner.name}__{r.map}__{int(r.start_index):02d}.json"
         if path.exists():
+            if json.loads(path.read_text()).get("policy_sha", "") != policy_sha:
+                raise ValueError(f"{path}: run with another policy file; use another --out")
             continue
         m = _table_map(r.map, data_dir)
         sim = Simulator(m, make_predictor("ensemble", m), Config())
@@ -339,7 +268,8 @@ def evaluate_on_table_starts(kind: str, horizon: int, out: str | Path, data_dir=
         row = {"method": planner.name, "map": r.map, "paper_name": r.paper_name,
                "start_index": int(r.start_index), "reward": float(summary["reward"]),
                "final_iou": float(summary["final_iou"]), "distance_m": float(summary["distance_m"]),
-               "decisions": int(summary["decisions"]), "cpu_s": time.process_time() - c0}
+               "decisions": int(summary["decisions"]), "cpu_s": time.process_time() - c0,
+               "policy_sha": policy_sha}
         tmp = path.with_suffix(".tmp")
         tmp.write_text(json.dumps(row, indent=1))
         tmp.replace(path)
@@ -350,7 +280,8 @@ def paired_table(folders, out: str | Path, against=("utility_greedy", "mapex", "
                  table: str | Path | None = None) -> Path:
     """Markdown: each lookahead planner's reward beside the committed rows of ``against`` in
     ``table`` (default: Table II's) on the same episodes (paired mean difference and its 95 % CI,
-    per map too)."""
+    per map too). A name of ``against`` that the table lacks is looked up among the folders'
+    own rows (e.g. ``lookahead_optimistic_1`` beside a learned planner)."""
     import pandas as pd
     rows = [json.loads(f.read_text()) for d in folders for f in sorted(Path(d).glob("*.json"))]
     if not rows:
@@ -360,7 +291,11 @@ def paired_table(folders, out: str | Path, against=("utility_greedy", "mapex", "
     lines = ["| planner | episodes | mean reward | " + " | ".join(f"minus {a} (95 % CI)" for a in against)
              + " | per map (minus " + against[0] + ") |", "|---|---|---|" + "---|" * len(against) + "---|"]
     key = ["map", "start_index"]
-    refs = {a: table[table.method == a].set_index(key).reward for a in against}
+    refs = {a: (table if (table.method == a).any() else mine).query("method == @a")
+            .set_index(key).reward for a in against}
+    missing = [a for a, ref in refs.items() if ref.empty]
+    if missing:
+        raise ValueError(f"no episodes of {missing} in the table or the folders")
     for name, g in mine.groupby("method"):
         g = g.assign(paper_name=g.paper_name.astype("string").fillna(""))
         mine_r = g.set_index(key).reward
@@ -539,22 +474,28 @@ def main(argv=None) -> int:
                    help="instead of the probe: run that lookahead planner from the starts of "
                         "--table (default: Table II's 75 test episodes; resumable; "
                         "--worker/--workers split it)")
+    p.add_argument("--test-method", help="instead of the probe: run this evaluation method "
+                                         "(e.g. package.module:Class) from the starts of --table")
     p.add_argument("--table", help="episodes.csv whose utility_greedy maps and starts --test-starts "
                                    "repeats and --pair compares with (default: Table II's)")
     p.add_argument("--worker", type=int, default=0)
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--pair", nargs="+", metavar="FOLDER",
                    help="instead of the probe: the paired table of --test-starts folders -> --out")
+    p.add_argument("--against", nargs="+", default=["utility_greedy", "mapex", "mapexrl_plus"],
+                   help="with --pair: the methods to pair with (the table's, or the folders')")
     p.add_argument("--plans", help="validate on the generated plans of seeds A-B (A..B-1) "
                                    "instead of the validation plans")
     a = p.parse_args(argv)
     cfg = ProbeConfig(a.horizon, tuple(a.kinds), a.max_episodes)
     try:
         if a.pair:
-            print(f"wrote {paired_table(a.pair, a.out, table=a.table)}")
-        elif a.test_starts:
-            kind, h = a.test_starts
-            print(f"wrote {evaluate_on_table_starts(kind, int(h), a.out, a.data_dir, a.worker, a.workers, table=a.table)}")
+            print(f"wrote {paired_table(a.pair, a.out, against=tuple(a.against), table=a.table)}")
+        elif a.test_starts or a.test_method:
+            if a.test_starts and a.test_method:
+                raise ValueError("--test-starts and --test-method exclude each other")
+            kind, h = a.test_starts or (None, None)
+            print(f"wrote {evaluate_on_table_starts(kind, h and int(h), a.out, a.data_dir, a.worker, a.workers, table=a.table, method=a.test_method)}")
         elif a.validate:
             plans = None
             if a.held_out_buildings:

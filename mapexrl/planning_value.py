@@ -54,7 +54,7 @@ from .config import PREDICTION_STOP_RULES, PREDICTION_UNCERTAINTIES, Config
 from .evaluation import load_eval_starts
 from .grid import OCCUPIED, UNKNOWN
 from .lidar import Lidar
-from .lookahead import LOOKAHEAD_SCORED, ImaginedSimulator, imagined_walls, lookahead_scores
+from .imagined import LOOKAHEAD_SCORED, ImaginedSimulator, imagined_walls, lookahead_scores
 from .maps import Map
 from .metrics import IoUMetric, dilate
 from .planners import NearestFrontier

@@ -174,6 +174,11 @@ def test_test_start_runs_are_resumable_rows_of_the_planner(tmp_path, monkeypatch
     assert "Map 9" in line
     with pytest.raises(FileNotFoundError, match="no evaluated episodes"):
         la.paired_table([tmp_path / "nothing"], tmp_path / "p.md")
+    # a reference that the table lacks comes from the folders' own rows
+    md = la.paired_table([out], tmp_path / "self.md", against=("lookahead_optimistic_1",)).read_text()
+    assert "| lookahead_optimistic_1 | 1 |" in md and "+0.0 ± " in md
+    with pytest.raises(ValueError, match="no episodes of \\['nearest'\\]"):
+        la.paired_table([out], tmp_path / "p.md", against=("nearest",))
 
 
 def test_table_maps_are_generated_plans_by_seed_or_kth_maps(monkeypatch):

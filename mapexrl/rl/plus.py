@@ -46,14 +46,17 @@ from ..artifacts import POLICY_FILE, POLICY_ROOT, code_version
 from ..config import Config
 from ..envs.common import StartSampler, resolve_maps
 from ..generator import generate_floor_plan
-from ..maps import Map, map_from_raw, split_ids
+from ..maps import Map, building_of, map_from_raw, split_ids
 from ..prediction.sets import PREDICTOR_GENERATED_SEEDS
-from ..registry import predictor_factory
+from ..registry import make_predictor, predictor_factory
 from ..simulator import Simulator
 from ..sources import GENERATED_SEEDS, generated_map
 from ..starts import draw_eval_starts
 from ..tables import mean_ci
 from .plus_learners import LEARNERS, DQNLearner, SACLearner, net_kwargs  # noqa: F401 (re-exported)
+from .plus_lookahead import FEATURES as LOOKAHEAD_SLOT_FEATURES
+from .plus_lookahead import FORMAT as LOOKAHEAD_FORMAT
+from .plus_lookahead import HORIZON, TEACHERS, LookaheadFeatures, lookahead_observation, teacher_choice
 from .plus_nets import as_batch
 from .replay import ReplayBuffer
 from ..planners import best_utility_frontier
@@ -130,6 +133,13 @@ class PlusConfig:
     generated_size_m: tuple[float, float] | None = None
     """(height, width) of the generated training plans; None draws them from the seed."""
     predictor: str = "ensemble"
+    """A predictor name of the registry, or :data:`HELD_OUT_KTH`."""
+    lookahead: bool = False
+    """Append the lookahead features to each slot (:mod:`.plus_lookahead`): MapExRL+
+    (lookahead) / No-Pred+ (lookahead)."""
+    teacher: str = "utility"
+    """Who seeds the buffer and is behaviour-cloned (:data:`~.plus_lookahead.TEACHERS`;
+    ``"lookahead_optimistic"`` needs ``lookahead``)."""
     validate_every: int = 1_000
     validation_maps: int = 6
     """The first this many plans of :data:`VALIDATION_SEEDS`."""
@@ -153,6 +163,28 @@ PROFILES = {
                         checkpoint_minutes=0.0, max_hours=None, hidden=(64, 64),
                         map_features=32),
 }
+#: MapExRL+ (lookahead): the lookahead features, the optimistic lookahead as the teacher, the KTH
+#: training maps predicted by the ensembles held out from their buildings (as at test time), and
+#: a fifth of the decisions, validated on 4 of the 6 plans (a lookahead decision costs 1-2.5
+#: CPU-s, against 0.3 without)
+PROFILES["lookahead"] = replace(PROFILES["full"], lookahead=True, teacher="lookahead_optimistic",
+                                predictor="ensemble_held_out_kth", total_decisions=1_600,
+                                seed_decisions=800, validate_every=800, validation_maps=4,
+                                max_hours=2.5)
+PROFILES["smoke_lookahead"] = replace(PROFILES["smoke"], lookahead=True,
+                                      teacher="lookahead_optimistic")
+
+#: predictor of the lookahead profile: a KTH map is predicted by the ensemble trained without its
+#: building (real buildings the predictor has not seen, as the test maps), any other map by the
+#: committed ensemble
+HELD_OUT_KTH = "ensemble_held_out_kth"
+
+
+def plus_predictor_factory(name: str):
+    """``map -> predictor`` for ``name`` (a registry name or :data:`HELD_OUT_KTH`)."""
+    if name != HELD_OUT_KTH:
+        return predictor_factory(name)
+    return lambda m: make_predictor("ensemble_held_out" if building_of(m.map_id) else "ensemble", m)
 
 
 # --- maps ------------------------------------------------------------------------------------
@@ -199,14 +231,18 @@ def _generator(*counters: int) -> torch.Generator:
 
 
 def run_plus_episode(sim: Simulator, start, choose, use_prediction: bool, cfg: PlusConfig,
-                     on_decision=None) -> dict:
+                     on_decision=None, features: LookaheadFeatures | None = None) -> dict:
     """One episode from ``start``; ``choose(obs, slots, decision) -> (slot, rule_slot)``.
-    Returns the observations, slots taken, rule slots, shaped rewards and the summary."""
+    Returns the observations, slots taken, rule slots, shaped rewards and the summary.
+    ``features``: append the lookahead features to the observation."""
     sim.reset(start)
     obs_list, actions, rules, rewards = [], [], [], []
     decision = sim.decide()
     while decision is not None:
-        obs, slots = plus_observation(decision, sim.cfg, use_prediction)
+        if features is None:
+            obs, slots = plus_observation(decision, sim.cfg, use_prediction)
+        else:
+            obs, slots = lookahead_observation(decision, features, sim.cfg, use_prediction)
         slot, rule = choose(obs, slots, decision)
         if on_decision is not None:
             on_decision(obs, slots, decision, slot)
@@ -227,10 +263,17 @@ def rule_slot(slots, decision) -> int:
     return int(np.flatnonzero(slots.index == best_utility_frontier(decision))[0])
 
 
+def teacher_slot(obs: dict, slots, decision, cfg: PlusConfig) -> int:
+    """The slot of the run's teacher (``cfg.teacher``): the rule's, or the best optimistic
+    lookahead score's."""
+    return teacher_choice(obs, rule_slot(slots, decision), cfg.teacher)
+
+
 # --- validation ------------------------------------------------------------------------------
 def validate(learner, sims: dict, starts: dict, use_prediction: bool, cfg: PlusConfig,
-             policy: bool = True) -> dict:
-    """The deterministic policy (``policy=False``: the best-utility rule) on every validation
+             policy: bool = True, features: LookaheadFeatures | None = None) -> dict:
+    """The deterministic policy (``policy=False``: the run's teacher, by default the best-utility
+    rule; ``features``: the lookahead features, which a lookahead run needs) on every validation
     start: mean paper reward, per-episode rewards, and at every decision the critic diagnostics:
 
     * ``critic_actor_agreement``: fraction of decisions where the critic's best valid slot is the
@@ -251,7 +294,7 @@ def validate(learner, sims: dict, starts: dict, use_prediction: bool, cfg: PlusC
             q = learner.slot_values(b)[0].numpy()
         ok = obs["valid"] > 0.5
         agree.append(int(np.argmax(np.where(ok, q, -np.inf))) == slot)
-        rule_agree.append(slot == rule_slot(slots, decision))
+        rule_agree.append(slot == teacher_slot(obs, slots, decision, cfg))
         util = obs["slots"][ok, SLOT_FEATURES.index("utility")]
         if ok.sum() >= 3 and np.ptp(util) > 0 and np.ptp(q[ok]) > 0:
             corr.append(spearmanr(q[ok], util).statistic)
@@ -262,13 +305,13 @@ def validate(learner, sims: dict, starts: dict, use_prediction: bool, cfg: PlusC
 
     def choose(obs, slots, decision):
         if not policy:
-            return rule_slot(slots, decision), -1
+            return teacher_slot(obs, slots, decision, cfg), -1
         return learner.act(obs, gen, explore=False), -1
 
     for map_id, cells in starts.items():
         for cell in cells:
             ep = run_plus_episode(sims[map_id], cell, choose, use_prediction, cfg,
-                                  diagnose if policy else None)
+                                  diagnose if policy else None, features)
             rows.append({"map": map_id, "start": [int(cell[0]), int(cell[1])],
                          "reward": float(ep["summary"]["reward"])})
     out = {"mean_reward": float(np.mean([r["reward"] for r in rows])), "episodes": rows}
@@ -305,9 +348,11 @@ def _atomic_torch_save(obj, path: Path) -> None:
 def export_plus_policy(learner, variant: str, cfg: PlusConfig, path: Path, info: dict) -> Path:
     """What evaluation needs: the actor (SAC) or the Q-network (DQN), the network sizes and the
     slot configuration; a few hundred kB."""
+    extra = {"format": LOOKAHEAD_FORMAT, "horizon": HORIZON, "teacher": cfg.teacher,
+             "features": list(LOOKAHEAD_SLOT_FEATURES)} if cfg.lookahead else {}
     _atomic_torch_save({"format": "mapexrl_plus/1", "variant": variant, "algorithm": cfg.algorithm,
                         "net": net_kwargs(cfg), "slots": asdict(SLOTS[variant]),
-                        "weights": learner.export(), "info": info}, path)
+                        "weights": learner.export(), "info": info, **extra}, path)
     return path
 
 
@@ -338,6 +383,9 @@ def train_plus(variant: str, out_dir: str | Path | None = None, cfg: PlusConfig 
         raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
     if cfg.algorithm not in LEARNERS:
         raise ValueError(f"algorithm must be one of {sorted(LEARNERS)}, got {cfg.algorithm!r}")
+    if cfg.teacher not in TEACHERS or (cfg.teacher != "utility" and not cfg.lookahead):
+        raise ValueError(f"teacher must be one of {TEACHERS} (other than 'utility' only with the "
+                         f"lookahead features), got {cfg.teacher!r}")
     out = Path(out_dir or POLICY_ROOT / variant)
     final = out / POLICY_FILE
     if final.exists() and (out / "run.json").exists() and \
@@ -350,7 +398,9 @@ def train_plus(variant: str, out_dir: str | Path | None = None, cfg: PlusConfig 
     ckpt.mkdir(exist_ok=True)
     torch.manual_seed(cfg.seed)  # the initial weights; every later draw has its own generator
     learner = LEARNERS[cfg.algorithm](cfg)
-    buffer = ReplayBuffer(cfg.buffer_size, Config().scoring.top_n)
+    buffer = ReplayBuffer(cfg.buffer_size, Config().scoring.top_n,
+                          len(LOOKAHEAD_SLOT_FEATURES) if cfg.lookahead else None)
+    features = LookaheadFeatures() if cfg.lookahead else None
     state = RunState()
     if (ckpt / "state.pt").exists():
         saved = torch.load(ckpt / "state.pt", weights_only=False)
@@ -384,7 +434,7 @@ def train_plus(variant: str, out_dir: str | Path | None = None, cfg: PlusConfig 
     info_path.write_text(json.dumps(run_info, indent=1))
     log_path = out / "train_log.jsonl"
     _keep_log_until(log_path, state.episodes)
-    predictor = predictor_factory(cfg.predictor)
+    predictor = plus_predictor_factory(cfg.predictor)
     maps = training_maps(cfg, data_dir)
     val_maps, val_starts = validation_maps(cfg)
     sims: dict[str, Simulator] = {}
@@ -398,7 +448,7 @@ def train_plus(variant: str, out_dir: str | Path | None = None, cfg: PlusConfig 
     sampler = StartSampler(Config())
     if state.rule_validation is None:
         state.rule_validation = validate(learner, val_sims, val_starts, use_prediction, cfg,
-                                         policy=False)
+                                         policy=False, features=features)
     bar = tqdm(total=cfg.total_decisions, initial=state.decisions, desc=variant, unit="decision",
                disable=not progress)
     last_save = time.perf_counter()
@@ -425,7 +475,7 @@ def train_plus(variant: str, out_dir: str | Path | None = None, cfg: PlusConfig 
         losses = []
 
         def choose(obs, slots, decision):
-            rule = rule_slot(slots, decision)
+            rule = teacher_slot(obs, slots, decision, cfg)
             if seeding:
                 if rng.random() < cfg.seed_epsilon:
                     return int(rng.choice(np.flatnonzero(slots.valid))), rule
@@ -441,7 +491,7 @@ def train_plus(variant: str, out_dir: str | Path | None = None, cfg: PlusConfig 
             bar.update(1)
             return slot, rule
 
-        ep = run_plus_episode(sim_for(m), start, choose, use_prediction, cfg)
+        ep = run_plus_episode(sim_for(m), start, choose, use_prediction, cfg, features=features)
         if not ep["actions"]:  # a start from which the episode ends before its first decision
             state.episodes += 1
             continue
@@ -461,7 +511,7 @@ def train_plus(variant: str, out_dir: str | Path | None = None, cfg: PlusConfig 
         _log(log_path, row, state.episodes)
         validated = False
         if state.pretrained and state.decisions // cfg.validate_every > len(state.validations):
-            v = validate(learner, val_sims, val_starts, use_prediction, cfg)
+            v = validate(learner, val_sims, val_starts, use_prediction, cfg, features=features)
             v["decisions"] = state.decisions
             v["minus_rule"] = v["mean_reward"] - state.rule_validation["mean_reward"]
             v["minus_rule_ci95"] = paired_gap(v["episodes"], state.rule_validation["episodes"])[1]
@@ -546,13 +596,14 @@ def main(argv=None) -> int:
     p.add_argument("--bf16", action="store_true", help="bf16 autocast in the gradient steps")
     p.add_argument("--bc-weight", type=float, dest="bc_weight_finetune",
                    help="SAC: behaviour-cloning weight on the seeded transitions while fine-tuning")
-    p.add_argument("--predictor")
+    p.add_argument("--predictor", help=f"a registry predictor name, or {HELD_OUT_KTH}")
+    p.add_argument("--teacher", choices=TEACHERS, help="who seeds the buffer and is cloned")
     p.add_argument("--data", help="folder of KTH maps")
     args = p.parse_args(argv)
     cfg = PROFILES[args.profile]
     over = {"algorithm": args.algorithm, "max_hours": args.hours, "total_decisions": args.decisions,
             "threads": args.threads, "predictor": args.predictor, "bf16": args.bf16 or None,
-            "bc_weight_finetune": args.bc_weight_finetune}
+            "bc_weight_finetune": args.bc_weight_finetune, "teacher": args.teacher}
     cfg = replace(cfg, **{k: v for k, v in over.items() if v is not None})
     try:
         path = train_plus(args.variant, args.out, cfg, data_dir=args.data)

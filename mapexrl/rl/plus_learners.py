@@ -9,12 +9,19 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from .plus_lookahead import build_net
 from .plus_nets import SlotActor, SlotCritic, SlotQNet, as_batch, chosen_slot, masked
 
 
 def net_kwargs(cfg: "PlusConfig") -> dict:
     return dict(channels=tuple(cfg.cnn_channels), map_features=cfg.map_features,
                 hidden=tuple(cfg.hidden))
+
+
+def make_net(cls: type, cfg: "PlusConfig"):
+    """A slot network of class ``cls`` sized by ``cfg``; it reads the lookahead features
+    (:mod:`.plus_lookahead`) when ``cfg.lookahead``."""
+    return build_net(cls, **net_kwargs(cfg)) if cfg.lookahead else cls(**net_kwargs(cfg))
 
 
 class Learner:
@@ -44,8 +51,8 @@ class SACLearner(Learner):
 
     def __init__(self, cfg: "PlusConfig"):
         super().__init__(cfg)
-        kw = net_kwargs(cfg)
-        self.actor, self.critic, self.target = SlotActor(**kw), SlotCritic(**kw), SlotCritic(**kw)
+        self.actor, self.critic, self.target = (make_net(SlotActor, cfg), make_net(SlotCritic, cfg),
+                                                make_net(SlotCritic, cfg))
         self.target.load_state_dict(self.critic.state_dict())
         self.log_alpha = torch.nn.Parameter(torch.tensor(math.log(cfg.init_alpha)))
         lr = cfg.learning_rate
@@ -170,8 +177,7 @@ class DQNLearner(Learner):
 
     def __init__(self, cfg: "PlusConfig"):
         super().__init__(cfg)
-        kw = net_kwargs(cfg)
-        self.q, self.target = SlotQNet(**kw), SlotQNet(**kw)
+        self.q, self.target = make_net(SlotQNet, cfg), make_net(SlotQNet, cfg)
         self.target.load_state_dict(self.q.state_dict())
         self.opt = torch.optim.Adam(self.q.parameters(), lr=cfg.learning_rate)
         self.decisions = 0  # set by the loop (epsilon schedule)

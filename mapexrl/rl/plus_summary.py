@@ -27,10 +27,13 @@ COLUMNS = [("decisions", "decisions", "{:d}"), ("mean_reward", "reward", "{:.1f}
 def run_table(run_dir: Path) -> str:
     run = json.loads((run_dir / "run.json").read_text())
     cfg = run["config"]
+    teacher = cfg.get("teacher", "utility")
+    rule = "rule" if teacher == "utility" else f"teacher ({teacher}; the '− rule' column is minus it)"
     head = (f"### {run_dir.name}: {run['variant']}, {cfg['algorithm']}, predictor "
-            f"{cfg['predictor']}\n\n{run.get('decisions', '?')} decisions, "
+            f"{cfg['predictor']}{', lookahead features' if cfg.get('lookahead') else ''}\n\n"
+            f"{run.get('decisions', '?')} decisions, "
             f"{run.get('train_time_s', '?')} s wall, {run.get('invocations', '?')} invocation(s); "
-            f"rule on the validation starts: {run.get('rule_validation_reward', float('nan')):.1f}; "
+            f"{rule} on the validation starts: {run.get('rule_validation_reward', float('nan')):.1f}; "
             f"exported: {run.get('exported', 'not yet')}. Q values in shaped-reward units "
             f"(reward_scale {cfg['reward_scale']} x paper points)\n")
     lines = ["| " + " | ".join(c[1] for c in COLUMNS) + " |",

@@ -16,10 +16,12 @@ class ReplayBuffer:
 
     KEYS = OBS_KEYS
 
-    def __init__(self, capacity: int, n_slots: int):
+    def __init__(self, capacity: int, n_slots: int, n_features: int | None = None):
         self.capacity, self.n_slots = capacity, n_slots
         cap_obs = capacity + 1
         e = empty_observation(n_slots)
+        if n_features is not None:  # wider slot rows (the lookahead features)
+            e["slots"] = np.zeros((n_slots, n_features), np.float32)
         self.obs = {k: np.zeros((cap_obs,) + e[k].shape, e[k].dtype) for k in self.KEYS}
         self.n_obs = 1
         t = capacity

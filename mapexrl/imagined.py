@@ -1,0 +1,102 @@
+"""The imagined floor plan of a lookahead (issues 14 and 15): a simulator that copies a real
+episode's state onto a wall map the robot imagines, and the per-frontier score "cells revealed per
+step driven" there. Torch-free; used by the lookahead planners (:mod:`mapexrl.lookahead`), the
+planning-value benchmark and MapExRL+'s lookahead features (:mod:`mapexrl.rl.plus_lookahead`).
+
+Imagined maps (``kind``):
+
+- ``predicted``: observed walls plus the unknown cells whose ensemble mean is at least the
+  predictor's wall threshold (the prediction plans);
+- ``optimistic``: observed walls only, the unknown taken as free (no prediction);
+- ``truth``: the real walls (an upper bound; not available to a robot);
+- ``confident``: observed walls plus the unknown cells with mean >= :data:`CONFIDENT_WALL`.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from .grid import OCCUPIED, UNKNOWN
+from .planners import best_utility_frontier
+from .simulator import Simulator
+
+KINDS = ("predicted", "optimistic", "truth", "confident")
+#: the probe's imagined maps (its default)
+PROBE_KINDS = KINDS[:3]
+#: the planners' kinds: an imagined map, or ``blend``, the mean of the ``predicted`` and
+#: ``optimistic`` scores (the expected cells per step when either world is as likely)
+PLANNER_KINDS = KINDS + ("blend",)
+#: ``confident``: only the unknown cells with ensemble mean >= this become imagined walls (the
+#: predictor's wall threshold is 0.35; a stricter one keeps the prediction's blurry guesses out)
+CONFIDENT_WALL = 0.6
+#: the imagined maps a robot can build (the planning-value benchmark scores these)
+LOOKAHEAD_SCORED = ("predicted", "optimistic")
+
+
+class ImaginedSimulator(Simulator):
+    """A simulator on an imagined wall map that copies a real simulator's state: no predictor,
+    no IoU (nor its stop); the real simulator's keep-out region (the building's exterior)."""
+
+    def __init__(self, real: Simulator):
+        cfg = real.cfg
+        super().__init__(real.map, real.predictor, replace(
+            cfg, episode=replace(cfg.episode, iou_every_k_steps=0)))
+        self.real = real
+        self.keep_out = real.keep_out
+
+    def predict(self):
+        mean = (self.observed == OCCUPIED).astype(np.float32)
+        return mean, np.zeros_like(mean)
+
+    def evaluate_iou(self, mean=None) -> float:
+        return 0.0
+
+    def imagine(self, walls: np.ndarray) -> None:
+        """Take the wall map ``walls`` (bool, the real map's shape) as the world."""
+        self.map = replace(self.real.map, ground_truth=walls)
+
+    def copy_state(self) -> None:
+        """Put the real simulator's episode state into this one."""
+        r = self.real
+        self.observed = r.observed.copy()
+        self.pose, self.remaining_budget, self.steps = r.pose, r.remaining_budget, r.steps
+        self.decisions, self.distance_m = r.decisions, r.distance_m
+        self.failed_goals = set(r.failed_goals)
+        self.done, self.end_reason, self.final_iou = False, None, None
+        self.log = type(r.log)()
+
+
+def imagined_walls(sim: Simulator, decision, kind: str) -> np.ndarray:
+    """bool [H, W]: the walls of the imagined map ``kind`` (module docstring)."""
+    if kind == "truth":
+        return sim.map.ground_truth
+    walls = sim.observed == OCCUPIED
+    if kind in ("predicted", "confident"):
+        threshold = sim.predictor.wall_threshold if kind == "predicted" else CONFIDENT_WALL
+        walls = walls | ((sim.observed == UNKNOWN) & (decision.mean >= threshold))
+    elif kind != "optimistic":
+        raise ValueError(f"imagined map must be one of {KINDS}, got {kind!r}")
+    return walls
+
+
+def lookahead_scores(isim: ImaginedSimulator, decision, frontiers, horizon: int) -> np.ndarray:
+    """float64 [len(frontiers), horizon]: for each frontier, the cells revealed per step driven
+    after 1..horizon decisions of "drive there, then the rule" on ``isim``'s imagined map (the
+    last value repeats once the imagined episode ends)."""
+    out = np.zeros((len(frontiers), horizon))
+    for i, k in enumerate(frontiers):
+        isim.copy_state()
+        known0, steps0 = int((isim.observed != UNKNOWN).sum()), isim.steps
+        d, choice = decision, int(k)
+        for h in range(horizon):
+            if d is None:
+                out[i, h:] = out[i, h - 1] if h else 0.0
+                break
+            isim.drive(d, choice)
+            gained = int((isim.observed != UNKNOWN).sum()) - known0
+            out[i, h] = gained / max(isim.steps - steps0, 1)
+            if h + 1 < horizon:
+                d = isim.decide()
+                choice = best_utility_frontier(d) if d is not None else None
+    return out
