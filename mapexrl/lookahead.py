@@ -46,7 +46,7 @@ from .evaluation import _map
 from .imagined import (CONFIDENT_WALL, KINDS, LOOKAHEAD_SCORED, PLANNER_KINDS,  # noqa: F401
                        PROBE_KINDS, ImaginedSimulator, imagined_walls, lookahead_scores)
 from .maps import Map, building_of
-from .planners import Planner, UtilityGreedy, best_utility_frontier, run_episode
+from .planners import Planner, UtilityGreedy, run_episode
 from .progress import tqdm
 from .registry import ensemble, make_planner, make_predictor, predictor_factory
 from .rl.plus import VALIDATION_STARTS_SEED, check_not_test
