@@ -66,26 +66,29 @@ def training_figure(runs: list[Path], path: Path, window: int = 25) -> Path:
         rows = _log_rows(run_dir)
         eps = [r for r in rows if r.get("event") == "episode"]
         colour = f"C{i}"
+        name = run_dir.name  # the run's folder (a variant may have several runs)
+        teacher = run["config"].get("teacher", "utility")
+        ref = "rule" if teacher == "utility" else f"teacher ({teacher})"
         if eps:
             x = np.array([r["decisions"] for r in eps])
             y = np.array([r["reward"] for r in eps], float)
             k = min(window, len(y))
             smooth = np.convolve(y, np.ones(k) / k, mode="valid")
-            axes[0].plot(x[k - 1:], smooth, color=colour, label=run["variant"])
+            axes[0].plot(x[k - 1:], smooth, color=colour, label=name)
             seed_end = max((r["decisions"] for r in eps if r.get("phase") == "seed"), default=0)
             axes[0].axvspan(0, seed_end, color="0.9", zorder=0)
         vals = [r for r in rows if r.get("event") == "validation"]
         if vals:
             axes[1].plot([v["decisions"] for v in vals], [v["mean_reward"] for v in vals], "o-",
-                         color=colour, label=run["variant"])
+                         color=colour, label=name)
             best = max(vals, key=lambda v: v["mean_reward"])
             axes[1].plot(best["decisions"], best["mean_reward"], "*", ms=14, color=colour,
-                         label=f"{run['variant']}: exported (best)")
+                         label=f"{name}: exported (best)")
         rule = run.get("rule_validation_reward")
         if rule is not None:
-            axes[1].axhline(rule, color=colour, ls="--", lw=0.9, label=f"rule on {run['variant']}'s starts")
+            axes[1].axhline(rule, color=colour, ls="--", lw=0.9, label=f"{ref} on {name}'s starts")
     axes[0].set(xlabel="decisions", ylabel=f"paper reward (running mean of {window} episodes)",
-                title="training episodes (grey: rule seeding)")
+                title="training episodes (grey: seeding by the rule or teacher)")
     axes[1].set(xlabel="decisions", ylabel="mean paper reward",
                 title="validation (generated plans, never trained on)")
     for ax in axes:
