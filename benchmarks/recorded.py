@@ -18,7 +18,8 @@ def run(quick: bool = False) -> dict:
     out = {}
     # SB3 runs (mapexrl.rl.training) count environment steps and may record pauses; the
     # successors' runs (mapexrl.rl.plus) count decisions and never pause
-    for variant in ("mapexrl", "no_pred", "motion_primitive", "mapexrl_plus", "no_pred_plus"):
+    for variant in ("mapexrl", "no_pred", "motion_primitive", "mapexrl_plus", "no_pred_plus",
+                    "mapexrl_plus_lookahead", "no_pred_plus_lookahead"):
         path = REPO_ROOT / "weights" / "policies" / variant / "run.json"
         if not path.exists() or not (path.parent / "policy.pt").exists():
             continue
