@@ -17,7 +17,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from .grid import OCCUPIED, UNKNOWN
+from .grid import FREE, OCCUPIED, UNKNOWN
+from .lidar import Lidar, ScanResult
 from .planners import best_utility_frontier
 from .simulator import Simulator
 
@@ -34,6 +35,38 @@ CONFIDENT_WALL = 0.6
 LOOKAHEAD_SCORED = ("predicted", "optimistic")
 
 
+class CachedLidar:
+    """A :class:`~mapexrl.lidar.Lidar` whose scans are kept by pose while the wall map stays the
+    same object: a scan depends only on the walls and the pose, and the imagined drives to the
+    frontiers of one decision share their first cells (about half the scans of a lookahead are
+    repeats). A repeated scan applies the kept cells to ``observed`` exactly as the kernel does
+    (unknown cells seen free become free, hit cells occupied), so the map, the count of new cells
+    and every score are the same bit for bit (tested against the plain LiDAR)."""
+
+    def __init__(self, lidar: Lidar):
+        self.lidar = lidar
+        self._walls = None
+        self._kept: dict[tuple[int, int], ScanResult] = {}
+        self.repeats = 0
+        """Scans served from the kept ones (diagnostics)."""
+
+    def scan(self, ground_truth: np.ndarray, observed: np.ndarray, pose) -> ScanResult:
+        if ground_truth is not self._walls:
+            self._walls, self._kept = ground_truth, {}
+        key = (int(pose[0]), int(pose[1]))
+        kept = self._kept.get(key)
+        if kept is None:
+            kept = self._kept[key] = self.lidar.scan(ground_truth, observed, pose)
+            return kept
+        self.repeats += 1
+        flat = observed.reshape(-1)
+        new_free = kept.free[flat[kept.free] == UNKNOWN]
+        n_new = len(new_free) + int((flat[kept.hit] == UNKNOWN).sum())
+        flat[new_free] = FREE
+        flat[kept.hit] = OCCUPIED
+        return ScanResult(kept.free, kept.hit, n_new, kept.shape)
+
+
 class ImaginedSimulator(Simulator):
     """A simulator on an imagined wall map that copies a real simulator's state: no predictor,
     no IoU (nor its stop); the real simulator's keep-out region (the building's exterior)."""
@@ -44,6 +77,7 @@ class ImaginedSimulator(Simulator):
             cfg, episode=replace(cfg.episode, iou_every_k_steps=0)))
         self.real = real
         self.keep_out = real.keep_out
+        self.lidar = CachedLidar(self.lidar)
 
     def predict(self):
         mean = (self.observed == OCCUPIED).astype(np.float32)

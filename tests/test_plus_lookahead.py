@@ -78,6 +78,29 @@ def test_features_leave_the_real_episode_unchanged(small_map):
     assert a["reward"] == b["reward"] and list(sim.log.trajectory) == traj
 
 
+def test_cached_scans_give_the_plain_lidars_scores(small_map):
+    from mapexrl.imagined import CachedLidar
+    sim = Simulator(small_map, walls_double(small_map))
+    sim.reset(sample_starts(small_map, 1, seed=6)[0])
+    d = sim.decide()
+    cached, plain = ImaginedSimulator(sim), ImaginedSimulator(sim)
+    plain.lidar = plain.lidar.lidar   # the kernel's own LiDAR, no cache
+    assert isinstance(cached.lidar, CachedLidar) and not isinstance(plain.lidar, CachedLidar)
+    decisions = 0
+    while d is not None and decisions < 4:
+        ks = np.flatnonzero(d.candidate)
+        for kind in ("optimistic", "predicted"):
+            for isim in (cached, plain):
+                isim.imagine(imagined_walls(sim, d, kind))
+            np.testing.assert_array_equal(lookahead_scores(cached, d, ks, 2),
+                                          lookahead_scores(plain, d, ks, 2))
+            np.testing.assert_array_equal(cached.observed, plain.observed)
+        sim.drive(d, UtilityGreedy().choose(d))
+        d = sim.decide()
+        decisions += 1
+    assert decisions == 4 and cached.lidar.repeats > 0
+
+
 def test_relative_and_teacher_choice():
     raw = np.array([[2.0, 0.0], [4.0, 0.0], [0.0, 0.0]])
     np.testing.assert_allclose(pl.relative(raw), [[0.5, 0], [1, 0], [0, 0]])
