@@ -319,12 +319,8 @@ def test_exported_policy_is_a_planner(tmp_path, small_map):
     path = plus.train_plus("no_pred_plus", tmp_path / "no_pred_plus", cfg, progress=False)
     assert path.stat().st_size < 3e6
     planner = make_planner("no_pred_plus", policy_dir=tmp_path)
-    sim = Simulator(small_map, fixed_test_double(small_map))
-    start = sample_starts(small_map, 1, seed=2)[0]
-    s1 = run_episode(sim, planner, start)
-    traj = list(sim.log.trajectory)
-    s2 = run_episode(sim, planner, start)
-    assert s1["decisions"] > 0 and s1["reward"] == s2["reward"] and list(sim.log.trajectory) == traj
+    assert_replays_alike(Simulator(small_map, fixed_test_double(small_map)), planner,
+                         sample_starts(small_map, 1, seed=2)[0])
     # a finished run returns at once
     mtime = path.stat().st_mtime_ns
     assert plus.train_plus("no_pred_plus", tmp_path / "no_pred_plus", cfg, progress=False) == path
@@ -333,6 +329,16 @@ def test_exported_policy_is_a_planner(tmp_path, small_map):
         (tmp_path / "no_pred_plus" / "run.json").unlink()
         plus.train_plus("no_pred_plus", tmp_path / "no_pred_plus", replace(cfg, gamma=0.9),
                         progress=False)
+
+
+def assert_replays_alike(sim, planner, start) -> dict:
+    """Two episodes of ``planner`` from ``start`` on ``sim``: at least one decision, the same
+    reward and trajectory (a deterministic planner); returns the first summary."""
+    s1 = run_episode(sim, planner, start)
+    traj = list(sim.log.trajectory)
+    s2 = run_episode(sim, planner, start)
+    assert s1["decisions"] > 0 and s1["reward"] == s2["reward"] and list(sim.log.trajectory) == traj
+    return s1
 
 
 def test_bad_policy_file_is_a_clear_error(tmp_path):

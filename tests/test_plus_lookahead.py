@@ -14,7 +14,7 @@ from mapexrl.rl import plus
 from mapexrl.rl import plus_lookahead as pl
 from mapexrl.rl.slots import SLOT_FEATURES, plus_observation
 from mapexrl.simulator import Simulator
-from tests.test_plus import tiny_cfg
+from tests.test_plus import assert_replays_alike, tiny_cfg
 
 
 def walls_double(m):
@@ -155,12 +155,8 @@ def test_lookahead_run_clones_its_teacher_resumes_and_exports(tmp_path, small_ma
     with pytest.raises(ValueError, match="a policy of no_pred_plus"):
         pl.MapExRLPlusLookaheadPlanner(a)
     planner = pl.NoPredPlusLookaheadPlanner(a)
-    sim = Simulator(small_map, walls_double(small_map))
     start = sample_starts(small_map, 1, seed=2)[0]
-    s1 = run_episode(sim, planner, start)
-    traj = list(sim.log.trajectory)
-    s2 = run_episode(sim, planner, start)
-    assert s1["decisions"] > 0 and s1["reward"] == s2["reward"] and list(sim.log.trajectory) == traj
+    s1 = assert_replays_alike(Simulator(small_map, walls_double(small_map)), planner, start)
     run = json.loads((tmp_path / "a" / "run.json").read_text())
     assert run["config"]["teacher"] == "lookahead_optimistic" and run["validations"]
     from mapexrl.rl import plus_summary

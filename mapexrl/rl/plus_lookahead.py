@@ -34,6 +34,7 @@ from ..artifacts import POLICY_FILE, POLICY_ROOT
 from ..config import Config
 from ..imagined import ImaginedSimulator, imagined_walls, lookahead_scores
 from ..planners import Planner
+from .policy_files import read_policy
 from .plus_nets import SlotActor, SlotEncoder, SlotNet, SlotQNet, as_batch, chosen_slot, slot_head
 from .slots import SLOT_FEATURES, SlotConfig, plus_observation
 
@@ -128,22 +129,15 @@ def build_net(cls: type, channels, map_features: int, hidden) -> SlotNet:
 def load_lookahead_policy(path: str | Path) -> tuple[torch.nn.Module, dict]:
     """The network of an exported lookahead policy and the file's contents; clear errors for a
     missing or foreign file."""
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"no trained policy at {path}: train it with python -m "
-                                f"mapexrl.rl.plus <variant> --profile lookahead --out {path.parent}")
-    try:
-        saved = torch.load(path, map_location="cpu", weights_only=False)
-        if not isinstance(saved, dict) or saved.get("format") != FORMAT:
-            raise ValueError(f"format {saved.get('format') if isinstance(saved, dict) else None!r}")
+    def build(saved: dict) -> torch.nn.Module:
         kind, key = (SlotActor, "actor") if saved["algorithm"] == "sac" else (SlotQNet, "q")
         net = build_net(kind, **saved["net"])
         net.load_state_dict(saved["weights"][key])
-    except Exception as err:
-        raise ValueError(f"{path}: not a MapExRL+ (lookahead) policy "
-                         f"({type(err).__name__}: {err})") from None
-    net.eval()
-    return net, saved
+        return net
+
+    return read_policy(path, FORMAT, "MapExRL+ (lookahead) policy",
+                       f"no trained policy at {path}: train it with python -m mapexrl.rl.plus "
+                       f"<variant> --profile lookahead --out {Path(path).parent}", build)
 
 
 class MapExRLPlusLookaheadPlanner(Planner):

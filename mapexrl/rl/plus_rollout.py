@@ -53,6 +53,7 @@ from ..starts import draw_eval_starts
 from ..tables import mean_ci
 from .plus import PlusConfig, check_not_test, rule_slot, training_maps, validation_maps
 from .plus_nets import SlotQNet, as_tensors, masked
+from .policy_files import read_policy
 from .slots import SLOTS, plus_observation, state_potential
 
 VARIANTS = ("mapexrl_plus", "no_pred_plus")
@@ -356,20 +357,19 @@ class RolloutPolicyPlanner(Planner):
     @classmethod
     def load(cls, path: str | Path, cfg: Config = Config()) -> "RolloutPolicyPlanner":
         """The planner of an :func:`export`-ed file; clear errors for a missing or foreign one."""
-        path = Path(path)
-        if not path.exists():
-            raise FileNotFoundError(f"no rollout policy at {path}: fit one with "
-                                    f"python -m mapexrl.rl.plus_rollout fit <variant> --out {path.parent}")
-        try:
-            saved = torch.load(path, map_location="cpu", weights_only=False)
-            if not isinstance(saved, dict) or saved.get("format") != FORMAT:
-                raise ValueError(f"format {saved.get('format') if isinstance(saved, dict) else None!r}")
+        def build(saved: dict) -> SlotQNet:
             net = SlotQNet(**saved["net"])
             net.load_state_dict(saved["weights"]["q"])
-            variant, bonus = saved["variant"], float(saved["rule_bonus"])
-        except Exception as err:
-            raise ValueError(f"{path}: not a rollout policy ({type(err).__name__}: {err})") from None
-        return cls(net.eval(), variant, bonus, cfg)
+            saved["rule_bonus"] = float(saved["rule_bonus"])  # a file without it is not one
+            if saved.get("variant") not in SLOTS:
+                raise KeyError("variant")
+            return net
+
+        net, saved = read_policy(path, FORMAT, "rollout policy",
+                                 f"no rollout policy at {path}: fit one with python -m "
+                                 f"mapexrl.rl.plus_rollout fit <variant> --out {Path(path).parent}",
+                                 build)
+        return cls(net, saved["variant"], saved["rule_bonus"], cfg)
 
     def choose(self, decision) -> int:
         obs, slots = plus_observation(decision, self.cfg, self.variant == "mapexrl_plus",
