@@ -6,7 +6,8 @@ Commands:
     generate    write generated floor plans in MapEx format
     evaluate    run (method, map, start) episodes in parallel and build Table II
     train       train a policy (mapexrl, no_pred: SAC; motion_primitive: PPO; mapexrl_plus,
-                no_pred_plus: the successors), resuming from its last checkpoint when rerun
+                no_pred_plus and their _lookahead forms: the successors), resuming from its last
+                checkpoint when rerun
 """
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from . import evaluation, maps, registry, tables, viz
+from . import artifacts, evaluation, maps, registry, tables, viz
 from .config import OPTIONS, REPO_ROOT, configure, option_default, resolve_data_dir
 from .generator import generate_dataset
 from .sources import maps_for
@@ -156,10 +157,14 @@ def _cmd_train_plus(args) -> int:
     if args.reward_scale is not None or args.generated_maps is not None or args.budget or args.top_n:
         raise ValueError("--reward-scale, --generated-maps, --budget and --top-n are options of the "
                          "paper's SAC; MapExRL+ takes its own (python -m mapexrl.rl.plus --help)")
-    cfg = plus.PROFILES["smoke" if args.profile == "quick" else "full"]
+    base, lookahead = args.variant.removesuffix("_lookahead"), args.variant.endswith("_lookahead")
+    quick = args.profile == "quick"
+    cfg = plus.PROFILES[{(True, False): "smoke", (False, False): "full",
+                         (True, True): "smoke_lookahead", (False, True): "lookahead"}[quick, lookahead]]
     cfg = replace(cfg, seed=args.train_seed, **({"threads": args.threads} if args.threads else {}))
+    out = args.out or (artifacts.policy_path(args.variant).parent if lookahead else None)
     t = time.perf_counter()
-    path = plus.train_plus(args.variant, args.out, cfg, data_dir=args.data)
+    path = plus.train_plus(base, out, cfg, data_dir=args.data)
     print(f"{args.variant}: {path} ({time.perf_counter() - t:.1f} s in this run)")
     return 0
 
@@ -194,7 +199,7 @@ def _cmd_train(args) -> int:
 
 argv_cache = None
 #: the successor policies (:mod:`mapexrl.rl.plus`, trained by ``train`` too)
-PLUS_VARIANTS = ("mapexrl_plus", "no_pred_plus")
+PLUS_VARIANTS = ("mapexrl_plus", "no_pred_plus", "mapexrl_plus_lookahead", "no_pred_plus_lookahead")
 
 
 def main(argv=None) -> int:

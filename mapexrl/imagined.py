@@ -19,7 +19,8 @@ import numpy as np
 
 from .grid import FREE, OCCUPIED, UNKNOWN
 from .lidar import Lidar, ScanResult
-from .planners import best_utility_frontier
+from .planners import Planner, best_utility_frontier
+from .rl.slots import SLOTS, union_slots
 from .simulator import Simulator
 
 KINDS = ("predicted", "optimistic", "truth", "confident")
@@ -134,3 +135,31 @@ def lookahead_scores(isim: ImaginedSimulator, decision, frontiers, horizon: int)
                 d = isim.decide()
                 choice = best_utility_frontier(d) if d is not None else None
     return out
+
+
+class LookaheadPlanner(Planner):
+    """At each decision, the No-Pred+ slots' frontiers (the top 10 by utility, the rule's first)
+    scored by :func:`lookahead_scores` on the imagined map ``kind`` after ``horizon`` decisions;
+    the best one (ties: the rule's). ``kind="predicted"`` reads the prediction."""
+
+    def __init__(self, kind: str = "predicted", horizon: int = 1):
+        if kind not in PLANNER_KINDS or horizon < 1:
+            raise ValueError(f"kind must be one of {PLANNER_KINDS} and horizon >= 1, got {kind!r}, "
+                             f"{horizon}")
+        self.kind, self.horizon = kind, horizon
+        self.name = f"lookahead_{kind}_{horizon}"
+        self.uses_prediction = kind in ("predicted", "confident", "blend")
+        self._isim: ImaginedSimulator | None = None
+
+    def choose(self, decision) -> int:
+        sim = decision.sim
+        if self._isim is None or self._isim.real is not sim:
+            self._isim = ImaginedSimulator(sim)
+        ks = union_slots(decision, sim.cfg, SLOTS["no_pred_plus"]).index
+        ks = ks[ks >= 0]
+        score = np.zeros(len(ks))
+        worlds = ("predicted", "optimistic") if self.kind == "blend" else (self.kind,)
+        for kind in worlds:
+            self._isim.imagine(imagined_walls(sim, decision, kind))
+            score += lookahead_scores(self._isim, decision, ks, self.horizon)[:, -1] / len(worlds)
+        return int(ks[int(np.argmax(score))])

@@ -44,47 +44,20 @@ from . import artifacts
 from .config import Config
 from .evaluation import _map
 from .imagined import (CONFIDENT_WALL, KINDS, LOOKAHEAD_SCORED, PLANNER_KINDS,  # noqa: F401
-                       PROBE_KINDS, ImaginedSimulator, imagined_walls, lookahead_scores)
-from .maps import Map, building_of
+                       PROBE_KINDS, ImaginedSimulator, LookaheadPlanner, imagined_walls,
+                       lookahead_scores)
+from .maps import Map
 from .planners import Planner, UtilityGreedy, run_episode
 from .progress import tqdm
-from .registry import ensemble, make_planner, make_predictor, predictor_factory
+from .registry import make_planner, make_predictor, predictor_factory
 from .rl.plus import VALIDATION_STARTS_SEED, check_not_test
 from .rl.plus_rollout import RolloutConfig, collection_maps, paired_rewards
 from .rl.plus_rollout import validate as ro_validate
-from .rl.slots import SLOTS, plus_observation, union_slots
+from .rl.slots import SLOTS, plus_observation
 from .simulator import Simulator
 from .sources import generated_map, maps_for
 from .starts import draw_eval_starts
 from .tables import mean_ci
-
-class LookaheadPlanner(Planner):
-    """At each decision, the No-Pred+ slots' frontiers (the top 10 by utility, the rule's first)
-    scored by :func:`lookahead_scores` on the imagined map ``kind`` after ``horizon`` decisions;
-    the best one (ties: the rule's). ``kind="predicted"`` reads the prediction."""
-
-    def __init__(self, kind: str = "predicted", horizon: int = 1):
-        if kind not in PLANNER_KINDS or horizon < 1:
-            raise ValueError(f"kind must be one of {PLANNER_KINDS} and horizon >= 1, got {kind!r}, "
-                             f"{horizon}")
-        self.kind, self.horizon = kind, horizon
-        self.name = f"lookahead_{kind}_{horizon}"
-        self.uses_prediction = kind in ("predicted", "confident", "blend")
-        self._isim: ImaginedSimulator | None = None
-
-    def choose(self, decision) -> int:
-        sim = decision.sim
-        if self._isim is None or self._isim.real is not sim:
-            self._isim = ImaginedSimulator(sim)
-        ks = union_slots(decision, sim.cfg, SLOTS["no_pred_plus"]).index
-        ks = ks[ks >= 0]
-        score = np.zeros(len(ks))
-        worlds = ("predicted", "optimistic") if self.kind == "blend" else (self.kind,)
-        for kind in worlds:
-            self._isim.imagine(imagined_walls(sim, decision, kind))
-            score += lookahead_scores(self._isim, decision, ks, self.horizon)[:, -1] / len(worlds)
-        return int(ks[int(np.argmax(score))])
-
 
 def lookahead_planners(kinds, horizons, methods=()) -> dict[str, Planner]:
     """The rule, then one :class:`LookaheadPlanner` per kind and horizon, then the evaluation
@@ -150,23 +123,6 @@ def validate_planners(kinds, horizons, out: str | Path, validation_starts: int =
 HELD_OUT_PREDICTOR = "ensemble_held_out"
 
 
-def held_out_factory(root: str | Path | None = None):
-    """``map -> predictor``: the ensemble of ``root/<the map's building>`` (default: the committed
-    building-held-out ensembles, :data:`HELD_OUT_PREDICTOR`); a clear error when one is missing."""
-    if root is None:
-        return predictor_factory(HELD_OUT_PREDICTOR)
-    root = Path(root)
-
-    def factory(m: Map):
-        folder = root / str(building_of(m.map_id))
-        if not (folder / "manifest.json").exists():
-            raise FileNotFoundError(f"{folder}: no ensemble held out from the building of map "
-                                    f"{m.map_id} (train it with python -m mapexrl.prediction."
-                                    f"finetune --held-out-building {building_of(m.map_id)} --out {folder})")
-        return ensemble(folder)
-    return factory
-
-
 def validate_held_out_buildings(kinds, horizons, out: str | Path, starts_per_map: int = 3,
                                 data_dir=None, progress: bool = True,
                                 held_out_root: str | Path | None = None, methods=()) -> Path:
@@ -185,7 +141,8 @@ def validate_held_out_buildings(kinds, horizons, out: str | Path, starts_per_map
     check_not_test(maps)
     planners = lookahead_planners(kinds, horizons, methods)
     starts = draw_eval_starts(maps, starts_per_map, VALIDATION_STARTS_SEED)
-    factory = held_out_factory(held_out_root)
+    name = HELD_OUT_PREDICTOR if held_out_root is None else f"{HELD_OUT_PREDICTOR}:{held_out_root}"
+    factory = predictor_factory(name)
     label = HELD_OUT_PREDICTOR if held_out_root is None else f"{held_out_root}/<building>"
     folder = Path(out) / "episodes"
     folder.mkdir(parents=True, exist_ok=True)

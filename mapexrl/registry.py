@@ -9,7 +9,8 @@ Methods (``evaluate --methods``):
 | name | what |
 |---|---|
 | a key of :data:`mapexrl.planners.RULES` | a rule planner (``nearest``, ``random``, ``mapex``, ``utility_greedy``, ...) |
-| ``mapexrl``, ``no_pred``, ``motion_primitive``, ``mapexrl_plus``, ``no_pred_plus`` | a trained policy (:mod:`mapexrl.rl.agents`), from ``weights/policies`` or ``--policy-dir`` |
+| ``lookahead_<kind>_<H>`` | the lookahead rule (:class:`mapexrl.imagined.LookaheadPlanner`): ``kind`` one of ``optimistic``, ``predicted``, ``truth``, ``confident``, ``blend``; horizon ``H`` >= 1 (Table II: ``lookahead_optimistic_1``, ``lookahead_predicted_1``) |
+| ``mapexrl``, ``no_pred``, ``motion_primitive``, ``mapexrl_plus``, ``no_pred_plus``, ``mapexrl_plus_lookahead``, ``no_pred_plus_lookahead`` | a trained policy (:mod:`mapexrl.rl.agents`), from ``weights/policies`` or ``--policy-dir`` |
 | ``package.module:ClassName`` | a :class:`~mapexrl.planners.Planner` subclass of your own |
 
 Predictors (``evaluate --predictor``):
@@ -22,17 +23,20 @@ Predictors (``evaluate --predictor``):
 | ``ensemble`` | the committed learned ensemble (``weights/predictor``) |
 | ``ensemble:DIR`` | the ensemble of another weights folder |
 | ``ensemble_held_out`` | for each map, the ensemble trained without its building |
+| ``ensemble_held_out:ROOT`` | the same from the folders ``ROOT/<building>`` (another recipe's twins) |
 | ``package.module:ClassName`` | a :class:`~mapexrl.predictors.Predictor` subclass of your own (constructed with no argument) |
 """
 from __future__ import annotations
 
 import importlib
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 from . import artifacts
 from .config import REPO_ROOT
+from .imagined import PLANNER_KINDS, LookaheadPlanner
 from .maps import Map, building_of
 from .planners import RULES, Planner
 from .predictors import FixedPredictor, ObservedOnlyPredictor, Predictor, fixed_test_double
@@ -66,7 +70,9 @@ class PredictorName:
     def weights_dir_for(self, map_id: str | None) -> Path | None:
         """The weights folder whose ensemble predicts on ``map_id`` (None: no weights)."""
         if self.kind == "ensemble_held_out":
-            return artifacts.held_out_dir(str(building_of(map_id) if map_id else None))
+            building = str(building_of(map_id) if map_id else None)
+            return (self.weights_dir / building if self.weights_dir is not None
+                    else artifacts.held_out_dir(building))
         return self.weights_dir
 
 
@@ -80,10 +86,12 @@ def parse_predictor(name: str) -> PredictorName:
         return PredictorName(name, "ensemble", Path(name.partition(":")[2]))
     if name == "ensemble_held_out":
         return PredictorName(name, "ensemble_held_out")
+    if name.startswith("ensemble_held_out:"):
+        return PredictorName(name, "ensemble_held_out", Path(name.partition(":")[2]))
     if ":" in name:
         return PredictorName(name, "custom")
     raise ValueError(f"unknown predictor {name!r}; known: {', '.join(sorted(PREDICTORS))}, "
-                     f"ensemble:DIR (or package.module:ClassName)")
+                     f"ensemble:DIR, ensemble_held_out:ROOT (or package.module:ClassName)")
 
 
 _ENSEMBLES: dict = {}
@@ -103,19 +111,28 @@ def ensemble(weights_dir: str | Path | None = None) -> Predictor:
     return _ENSEMBLES[key]
 
 
-def held_out_ensemble(m: Map) -> Predictor:
-    """For map ``m``, the ensemble trained without any floor of its building (the leakage check
-    of ``python -m mapexrl.prediction.held_out``); a clear error when it has not been trained."""
+def held_out_ensemble(m: Map, root: str | Path | None = None) -> Predictor:
+    """For map ``m``, the ensemble trained without any floor of its building: that of
+    ``root/<building>`` (default: the committed ones, ``weights/predictor_held_out``); a clear
+    error when the map has no building or its ensemble has not been trained."""
     building = building_of(m.map_id)
     if building is None:
         raise ValueError(f"map {m.map_id} is not a KTH map of a known building: it has no "
                          f"building-held-out ensemble (use the predictor 'ensemble')")
-    folder = artifacts.held_out_dir(building)
+    folder = Path(root) / building if root is not None else artifacts.held_out_dir(building)
     if not (folder / "manifest.json").exists():
-        raise FileNotFoundError(
-            f"{folder}: no building-held-out ensemble for map {m.map_id}; train it with "
-            f"python -m mapexrl.prediction.held_out --building {building} --train")
+        how = (f"python -m mapexrl.prediction.held_out --building {building} --train"
+               if root is None else f"python -m mapexrl.prediction.held_out --building "
+               f"{building} --train --held-out-root {root} (or mapexrl.prediction.finetune "
+               f"--held-out-building {building} --out {folder})")
+        raise FileNotFoundError(f"{folder}: no building-held-out ensemble for map {m.map_id} "
+                                f"(building {building}); train it with {how}")
     return ensemble(folder)
+
+
+def held_out_factory(root: str | Path | None = None) -> Callable[[Map], Predictor]:
+    """``map -> predictor``: :func:`held_out_ensemble` of each map (from ``root``)."""
+    return lambda m: held_out_ensemble(m, root)
 
 
 def make_predictor(name: str, m: Map) -> Predictor:
@@ -126,7 +143,7 @@ def make_predictor(name: str, m: Map) -> Predictor:
     if p.kind == "ensemble":
         return ensemble(p.weights_dir)
     if p.kind == "ensemble_held_out":
-        return held_out_ensemble(m)
+        return held_out_ensemble(m, p.weights_dir)
     return _user_class(name, Predictor, "predictor")()
 
 
@@ -155,9 +172,28 @@ TRAINED: dict[str, TrainedPolicy] = {
     # the successors of issue 15 (mapexrl.rl.plus; docs/deviations.md, "MapExRL+")
     "mapexrl_plus": TrainedPolicy("MapExRLPlusPlanner", "plus"),
     "no_pred_plus": TrainedPolicy("NoPredPlusPlanner", "plus"),
+    # with lookahead features (mapexrl.rl.plus_lookahead; docs/deviations.md)
+    "mapexrl_plus_lookahead": TrainedPolicy("MapExRLPlusLookaheadPlanner", "plus"),
+    "no_pred_plus_lookahead": TrainedPolicy("NoPredPlusLookaheadPlanner", "plus"),
 }
-#: every method name (besides ``package.module:ClassName``)
-METHODS = (*RULES, *TRAINED)
+#: the lookahead rules of Table II (any ``lookahead_<kind>_<H>`` is a method: :func:`lookahead_method`)
+LOOKAHEAD_METHODS = ("lookahead_optimistic_1", "lookahead_predicted_1")
+#: every method name (besides ``package.module:ClassName`` and other lookahead kinds/horizons)
+METHODS = (*RULES, *LOOKAHEAD_METHODS, *TRAINED)
+_LOOKAHEAD = re.compile(r"lookahead_([a-z]+)_([0-9]+)")
+
+
+def lookahead_method(name: str) -> tuple[str, int] | None:
+    """``(kind, horizon)`` of a lookahead rule's name ``lookahead_<kind>_<H>``; None for a name
+    of another form; ValueError for an unknown kind or a horizon below 1."""
+    match = _LOOKAHEAD.fullmatch(name)
+    if match is None:
+        return None
+    kind, horizon = match.group(1), int(match.group(2))
+    if kind not in PLANNER_KINDS or horizon < 1:
+        raise ValueError(f"method {name!r}: a lookahead rule is lookahead_<kind>_<H> with kind one "
+                         f"of {', '.join(PLANNER_KINDS)} and H >= 1")
+    return kind, horizon
 
 
 def _user_class(name: str, base: type, what: str) -> type:
@@ -173,7 +209,7 @@ def _user_class(name: str, base: type, what: str) -> type:
 
 def check_method(name: str) -> None:
     """ValueError unless ``name`` is a method (a user's class is imported to check it)."""
-    if name in RULES or name in TRAINED:
+    if name in RULES or name in TRAINED or lookahead_method(name):
         return
     if ":" in name:
         _user_class(name, Planner, "planner")
@@ -197,6 +233,8 @@ def make_planner(name: str, policy_dir=None) -> Planner:
     check_method(name)
     if name in RULES:
         return RULES[name]()
+    if (lookahead := lookahead_method(name)) is not None:
+        return LookaheadPlanner(*lookahead)
     if name in TRAINED:
         from .rl import agents  # torch and SB3: loaded only when a trained method is asked for
         return getattr(agents, TRAINED[name].agent)(artifacts.policy_path(name, policy_dir))

@@ -20,9 +20,13 @@ COMBINED = "Combined"
 
 #: table names of the rule planners that are not in the paper (mapexrl.planners), after its six
 RULE_NAMES = {"utility_greedy": "Utility Greedy", "prediction_greedy": "Prediction Greedy",
-              "random_utility_top_n": "Random (utility top-N)"}
+              "random_utility_top_n": "Random (utility top-N)",
+              "lookahead_optimistic_1": "Lookahead (optimistic)",
+              "lookahead_predicted_1": "Lookahead (predicted)"}
 #: the successors of issue 15 (mapexrl.rl.plus; docs/deviations.md, "MapExRL+"): not the paper's
-SUCCESSOR_NAMES = {"mapexrl_plus": "MapExRL+", "no_pred_plus": "No-Pred+"}
+SUCCESSOR_NAMES = {"mapexrl_plus": "MapExRL+", "no_pred_plus": "No-Pred+",
+                   "mapexrl_plus_lookahead": "MapExRL+ (lookahead)",
+                   "no_pred_plus_lookahead": "No-Pred+ (lookahead)"}
 
 
 @functools.lru_cache(maxsize=1)

@@ -15,14 +15,14 @@
 # %% [markdown]
 # # 04 · Evaluate the methods (Table II, IoU curves, Fig. 6)
 #
-# The 75 test episodes (5 test maps × 15 fixed starts, `mapexrl/data/eval_starts_v1.json`) for the paper's six methods (MapExRL, MapEx, MapExRL No-Pred, Random, Nearest, the RL Motion Primitive baseline) and three rule planners that are not in the paper (`utility_greedy`, `prediction_greedy`, `random_utility_top_n`), through the evaluation runner (`mapexrl.evaluation.run_protocol`: parallel workers, one file per finished episode, an interrupted run resumes). Then Table II in Markdown, CSV and LaTeX with the paper's numbers beside ours and the improvements the paper quotes (`mapexrl.tables.build_table2`), the IoU-versus-distance curves, and the paper's six methods on Map 2 from one start (Fig. 6). Fig. 3 (the test maps) is drawn by notebook 00.
+# The 75 test episodes (5 test maps × 15 fixed starts, `mapexrl/data/eval_starts_v1.json`) for the paper's six methods (MapExRL, MapEx, MapExRL No-Pred, Random, Nearest, the RL Motion Primitive baseline), five rule planners that are not in the paper (`utility_greedy`, `prediction_greedy`, `random_utility_top_n`, and the lookahead rules `lookahead_optimistic_1` / `lookahead_predicted_1`, which drive to each frontier in an imagined building first), and the successors of issue 15 (MapExRL+, No-Pred+ and their lookahead forms), through the evaluation runner (`mapexrl.evaluation.run_protocol`: parallel workers, one file per finished episode, an interrupted run resumes). Then Table II in Markdown, CSV and LaTeX with the paper's numbers beside ours and the improvements the paper quotes (`mapexrl.tables.build_table2`), the IoU-versus-distance curves, and the paper's six methods on Map 2 from one start (Fig. 6). Fig. 3 (the test maps) is drawn by notebook 00.
 #
 # Episodes already in the episodes folder are reused; `reevaluate=True` deletes them and runs all again. The parameters are those of `python -m mapexrl evaluate`.
 
 # %% tags=["parameters"]
 # Parameters (papermill; the names of `python -m mapexrl evaluate`)
 profile = "paper"  # quick or paper
-methods = "mapexrl,mapex,no_pred,random,nearest,motion_primitive,utility_greedy,prediction_greedy,random_utility_top_n,mapexrl_plus,no_pred_plus"  # the successors (issue 15) are left out, with a warning, where untrained
+methods = "mapexrl,mapex,no_pred,random,nearest,motion_primitive,utility_greedy,prediction_greedy,random_utility_top_n,lookahead_optimistic_1,lookahead_predicted_1,mapexrl_plus,no_pred_plus,mapexrl_plus_lookahead,no_pred_plus_lookahead"  # the successors (issue 15) are left out, with a warning, where untrained
 data = None  # folder of maps in MapEx format (None: MAPEXRL_DATA, else the shared KTH folder)
 starts = None  # starts per map (None: 15, or 1 for the quick profile)
 seed = None  # seed of drawn starts and of the episodes (None: the protocol's)

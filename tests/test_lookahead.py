@@ -262,15 +262,3 @@ def test_held_out_building_validation_refuses_test_maps_and_plans(tmp_path, monk
     assert la.main(["--validate", "1", "--held-out-buildings", "--plans", "1-2",
                     "--out", str(tmp_path)]) == 2
     assert "exclude each other" in capsys.readouterr().err
-
-
-def test_held_out_root_loads_the_ensemble_of_each_maps_building(tmp_path, monkeypatch, small_map):
-    monkeypatch.setattr(la, "building_of", lambda map_id: "b7")
-    loaded = []
-    monkeypatch.setattr(la, "ensemble", lambda folder: loaded.append(folder) or "predictor")
-    factory = la.held_out_factory(tmp_path)
-    with pytest.raises(FileNotFoundError, match="held-out-building b7"):
-        factory(small_map)
-    (tmp_path / "b7").mkdir()
-    (tmp_path / "b7" / "manifest.json").write_text("{}")
-    assert factory(small_map) == "predictor" and loaded == [tmp_path / "b7"]

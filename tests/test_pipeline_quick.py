@@ -26,7 +26,8 @@ def test_quick_pipeline_from_scratch_then_skips():
     t2 = pd.read_csv(paths.results / "table2_quick" / "table2.csv")
     assert set(t2["method"]) == {"mapexrl", "mapex", "no_pred", "random", "nearest",
                                  "motion_primitive", "utility_greedy", "prediction_greedy",
-                                 "random_utility_top_n"}
+                                 "random_utility_top_n", "lookahead_optimistic_1",
+                                 "lookahead_predicted_1"}
     t1 = (paths.results / "user_study_quick" / "table1.md").read_text()
     assert "Human R1 *(quoted)*" in t1 and "MapExRL R3 |" in t1
     again = subprocess.run(cmd, cwd=REPO_ROOT, capture_output=True, text=True)

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 
+from mapexrl import artifacts
 from mapexrl.maps import sample_starts, split_ids
 from mapexrl.planners import UtilityGreedy, run_episode
 from mapexrl.predictors import fixed_test_double
@@ -396,6 +397,14 @@ def test_cli_train_runs_the_successors(tmp_path, monkeypatch, capsys):
     assert seen["variant"] == "no_pred_plus" and seen["out"] == str(tmp_path)
     assert seen["cfg"] == replace(plus.PROFILES["smoke"], seed=3, threads=1)
     assert cli.main(["train", "mapexrl_plus"]) == 0 and seen["cfg"] == replace(plus.PROFILES["full"], seed=0)
+    assert seen["out"] is None  # train_plus's default: weights/policies/mapexrl_plus
+    # the lookahead forms: the base variant, the lookahead profiles, their own folder
+    assert cli.main(["train", "mapexrl_plus_lookahead"]) == 0
+    assert seen["variant"] == "mapexrl_plus" and seen["cfg"] == replace(plus.PROFILES["lookahead"], seed=0)
+    assert seen["out"] == artifacts.policy_path("mapexrl_plus_lookahead").parent
+    assert cli.main(["train", "no_pred_plus_lookahead", "--profile", "quick", "--out", str(tmp_path)]) == 0
+    assert seen["variant"] == "no_pred_plus" and seen["out"] == str(tmp_path)
+    assert seen["cfg"] == replace(plus.PROFILES["smoke_lookahead"], seed=0)
     assert cli.main(["train", "mapexrl_plus", "--reward-scale", "2"]) == 2
     assert "options of the paper's SAC" in capsys.readouterr().err
 

@@ -52,3 +52,42 @@ def test_committed_policy_loads_with_its_recorded_hash():
         tags = registry.weights_tags(name, "ensemble")
         assert set(rows.loc[rows["method"] == name, "policy_sha"]) == {tags["policy_sha"]}
         assert registry.make_planner(name).model is not None
+
+
+def test_lookahead_rules_and_policies_are_methods(tmp_path):
+    planner = registry.make_planner("lookahead_optimistic_1")
+    assert (planner.kind, planner.horizon, planner.name) == ("optimistic", 1, "lookahead_optimistic_1")
+    assert registry.make_planner("lookahead_blend_3").uses_prediction
+    assert registry.lookahead_method("lookahead_predicted_2") == ("predicted", 2)
+    assert registry.lookahead_method("utility_greedy") is None
+    for bad in ("lookahead_sideways_1", "lookahead_optimistic_0"):
+        with pytest.raises(ValueError, match="lookahead_<kind>_<H> with kind one of"):
+            registry.check_method(bad)
+    assert set(registry.LOOKAHEAD_METHODS) <= set(registry.METHODS)
+    assert not registry.uses_torch("lookahead_optimistic_1", "observed")
+    assert registry.weights_tags("lookahead_optimistic_1", "observed")["policy_sha"] == ""
+    # the trained lookahead policies: their own weights folder, their hash in each row
+    assert (registry.missing_policy("mapexrl_plus_lookahead", tmp_path)
+            == tmp_path / "mapexrl_plus_lookahead" / "policy.pt")
+    planner = registry.make_planner("no_pred_plus_lookahead")
+    assert planner.name == "no_pred_plus_lookahead" and not planner.uses_prediction
+    tags = registry.weights_tags("mapexrl_plus_lookahead", "observed")
+    assert tags["policy_sha"] == artifacts.content_sha(
+        [artifacts.policy_path("mapexrl_plus_lookahead")])
+
+
+def test_held_out_predictor_root(tmp_path, monkeypatch):
+    p = registry.parse_predictor(f"ensemble_held_out:{tmp_path}")
+    assert p.kind == "ensemble_held_out" and p.learned
+    assert p.weights_dir_for("50052750") == tmp_path / "50052748"
+    m = type("M", (), {"map_id": "50052750"})()
+    with pytest.raises(FileNotFoundError, match=f"{tmp_path}/50052748: no building-held-out "
+                                                "ensemble for map 50052750"):
+        registry.make_predictor(f"ensemble_held_out:{tmp_path}", m)
+    with pytest.raises(ValueError, match="not a KTH map of a known building"):
+        registry.held_out_ensemble(type("M", (), {"map_id": "gen_7"})(), tmp_path)
+    (tmp_path / "50052748").mkdir()
+    (tmp_path / "50052748" / "manifest.json").write_text("{}")
+    loaded = []
+    monkeypatch.setattr(registry, "ensemble", lambda folder: loaded.append(folder) or "twin")
+    assert registry.held_out_factory(tmp_path)(m) == "twin" and loaded == [tmp_path / "50052748"]

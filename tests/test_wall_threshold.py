@@ -110,7 +110,7 @@ def test_write_threshold_and_the_ensemble_reads_it(tmp_path):
 def test_calibrate_names_a_missing_twin_and_a_missing_ensemble(tmp_path):
     from types import SimpleNamespace
     make = calibrate.held_out_factory(tmp_path)
-    with pytest.raises(SystemExit, match="50052748: no building-held-out twin for map 50052750"):
+    with pytest.raises(SystemExit, match="50052748: no building-held-out ensemble for map 50052750"):
         make(SimpleNamespace(map_id="50052750"))
     with pytest.raises(SystemExit, match="no ensemble here"):
         calibrate.main(["--weights", str(tmp_path / "nowhere")])

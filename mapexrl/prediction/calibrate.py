@@ -34,12 +34,13 @@ import pandas as pd
 
 from ..artifacts import PREDICTOR_WEIGHTS
 from ..config import REPO_ROOT
-from ..maps import Map, building_of
+from ..maps import Map
 from ..metrics import IoUMetric
 from ..planning_value import parse_maps
 from ..predictors import Predictor
 from ..progress import tqdm
 from ..registry import ensemble
+from ..registry import held_out_factory as registry_held_out
 from ..starts import load_eval_starts
 from .quality import LEVELS, test_snapshots
 
@@ -108,18 +109,16 @@ def write_threshold(paths: Sequence[Path], threshold: float, source: dict) -> No
 
 
 def held_out_factory(root: Path) -> Callable[[Map], Predictor]:
-    """``map -> the twin in root that never saw the map's building``, with a clear error when
-    the building has none."""
+    """``map -> the twin in root that never saw the map's building``; SystemExit naming the
+    folder when the building has none."""
+    make = registry_held_out(root)
 
-    def make(m: Map) -> Predictor:
-        b = building_of(m.map_id)
-        folder = Path(root) / str(b)
-        if b is None or not (folder / "manifest.json").exists():
-            raise SystemExit(f"{folder}: no building-held-out twin for map {m.map_id}; train it "
-                             f"with python -m mapexrl.prediction.held_out --building {b} --train "
-                             f"(or choose on --maps generated:A-B)")
-        return ensemble(folder)
-    return make
+    def checked(m: Map) -> Predictor:
+        try:
+            return make(m)
+        except (FileNotFoundError, ValueError) as err:
+            raise SystemExit(f"{err} (or choose on --maps generated:A-B)") from None
+    return checked
 
 
 def markdown(df: pd.DataFrame, chosen: float, what: str, command: str) -> str:

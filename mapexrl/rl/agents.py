@@ -18,6 +18,7 @@ from ..observation import motion_observation, policy_observation, slot_frontier
 from ..planners import Planner
 from .checkpoints import load_policy
 from .plus_agents import MapExRLPlusPlanner, NoPredPlusPlanner  # noqa: F401 (registry names)
+from .plus_lookahead import MapExRLPlusLookaheadPlanner, NoPredPlusLookaheadPlanner  # noqa: F401
 
 
 class SACFrontierPlanner(Planner):

@@ -15,6 +15,7 @@ from ..artifacts import policy_path
 from ..config import Config
 from ..planners import Planner
 from .plus_nets import SlotActor, SlotQNet, as_batch, chosen_slot
+from .policy_files import read_policy
 from .slots import SlotConfig, plus_observation
 
 FORMAT = "mapexrl_plus/1"
@@ -23,24 +24,15 @@ FORMAT = "mapexrl_plus/1"
 def load_plus_policy(path: str | Path) -> tuple[torch.nn.Module, dict]:
     """The network of an exported MapExRL+ policy file and the file's contents; clear errors
     for a missing or foreign file."""
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"no trained policy at {path}: train it with "
-                                f"python -m mapexrl.rl.plus <variant> --out {path.parent}")
-    try:
-        saved = torch.load(path, map_location="cpu", weights_only=False)
-        if not isinstance(saved, dict) or saved.get("format") != FORMAT:
-            raise ValueError(f"format {saved.get('format') if isinstance(saved, dict) else None!r}")
-        if saved["algorithm"] == "sac":
-            net = SlotActor(**saved["net"])
-            net.load_state_dict(saved["weights"]["actor"])
-        else:
-            net = SlotQNet(**saved["net"])
-            net.load_state_dict(saved["weights"]["q"])
-    except Exception as err:
-        raise ValueError(f"{path}: not a MapExRL+ policy ({type(err).__name__}: {err})") from None
-    net.eval()
-    return net, saved
+    def build(saved: dict) -> torch.nn.Module:
+        kind, key = (SlotActor, "actor") if saved["algorithm"] == "sac" else (SlotQNet, "q")
+        net = kind(**saved["net"])
+        net.load_state_dict(saved["weights"][key])
+        return net
+
+    return read_policy(path, FORMAT, "MapExRL+ policy",
+                       f"no trained policy at {path}: train it with python -m mapexrl.rl.plus "
+                       f"<variant> --out {Path(path).parent}", build)
 
 
 class MapExRLPlusPlanner(Planner):

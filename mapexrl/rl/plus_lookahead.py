@@ -18,10 +18,10 @@ the 8 features of :data:`mapexrl.rl.slots.SLOT_FEATURES` in the ``slots`` array.
 
 The networks are those of :mod:`mapexrl.rl.plus_nets` with the wider per-slot input
 (:func:`widen`). A policy file of this kind has its own format (:data:`FORMAT`), which
-MapExRL+'s loader refuses; :class:`MapExRLPlusLookaheadPlanner` reads it. The planners are not
-in the registry; a method name ``mapexrl.rl.plus_lookahead:ClassName`` runs them, e.g.
-``python -m mapexrl.lookahead --test-method mapexrl.rl.plus_lookahead:MapExRLPlusLookaheadPlanner``
-from Table II's starts.
+MapExRL+'s loader refuses; :class:`MapExRLPlusLookaheadPlanner` reads it. The registry names the
+planners ``mapexrl_plus_lookahead`` and ``no_pred_plus_lookahead`` (Table II rows;
+``python -m mapexrl evaluate --methods mapexrl_plus_lookahead``); ``python -m mapexrl train
+mapexrl_plus_lookahead`` trains one with the ``lookahead`` profile.
 """
 from __future__ import annotations
 
