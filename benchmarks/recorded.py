@@ -6,6 +6,7 @@ results/benchmarks.json."""
 from __future__ import annotations
 
 import json
+import re
 
 import pandas as pd
 
@@ -63,8 +64,8 @@ def run(quick: bool = False) -> dict:
             for r in pd.read_csv(imp).itertuples():
                 # the combined figures are the paper's quoted ones (its text's rounding)
                 if pd.notna(r.ours_percent) and (r.quoted or not r.comparison.endswith(", Combined")):
-                    key = "table2_improvement_" + r.comparison.lower().replace(", ", "_").replace(
-                        " ", "_").replace("+", "_plus")
+                    key = "table2_improvement_" + re.sub(
+                        r"[^a-z0-9]+", "_", r.comparison.lower().replace("+", "_plus")).strip("_")
                     paper = f"paper {r.paper_percent:+.1f} %" if pd.notna(r.paper_percent) \
                         else "no paper figure"
                     out[key] = fig(r.ours_percent, f"% ({paper})")

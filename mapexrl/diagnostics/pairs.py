@@ -23,7 +23,15 @@ PAIRS = [(m, "mapex") for m in ("prediction_greedy", "mapexrl", "random", "utili
          # MapExRL, and each other (predictions help)
          ("mapexrl_plus", "utility_greedy"), ("mapexrl_plus", "mapex"), ("mapexrl_plus", "mapexrl"),
          ("mapexrl_plus", "no_pred_plus"), ("no_pred_plus", "utility_greedy"),
-         ("no_pred_plus", "no_pred")]
+         ("no_pred_plus", "no_pred"),
+         # the lookahead rules and policies: against the rule, MapEx, their teacher, each other
+         ("lookahead_optimistic_1", "utility_greedy"), ("lookahead_predicted_1", "utility_greedy"),
+         ("lookahead_predicted_1", "lookahead_optimistic_1"),
+         ("mapexrl_plus_lookahead", "utility_greedy"), ("mapexrl_plus_lookahead", "mapex"),
+         ("mapexrl_plus_lookahead", "lookahead_optimistic_1"),
+         ("mapexrl_plus_lookahead", "no_pred_plus_lookahead"),
+         ("no_pred_plus_lookahead", "utility_greedy"),
+         ("no_pred_plus_lookahead", "lookahead_optimistic_1")]
 
 #: the bars of the figure, by method (rows absent from the episodes are left out)
 FIGURE_NAMES = {"random": "Random in MapExRL's set", "ckpt5500": "MapExRL @5 500",
@@ -31,9 +39,13 @@ FIGURE_NAMES = {"random": "Random in MapExRL's set", "ckpt5500": "MapExRL @5 500
                 "prediction_greedy": "best prediction score (slot 0 of MapExRL's set)",
                 "no_pred": "No-Pred (final)", "random_utility_top_n": "Random in No-Pred's set",
                 "utility_greedy": "best utility score (slot 0 of No-Pred's set)",
-                "mapexrl_plus": "MapExRL+ (successor)", "no_pred_plus": "No-Pred+ (successor)"}
+                "mapexrl_plus": "MapExRL+ (successor)", "no_pred_plus": "No-Pred+ (successor)",
+                "lookahead_optimistic_1": "lookahead, optimistic (rule)",
+                "mapexrl_plus_lookahead": "MapExRL+ (lookahead)",
+                "no_pred_plus_lookahead": "No-Pred+ (lookahead)"}
 #: fixed rules (hatched in the figure)
-RULES = ("random", "prediction_greedy", "random_utility_top_n", "utility_greedy")
+RULES = ("random", "prediction_greedy", "random_utility_top_n", "utility_greedy",
+         "lookahead_optimistic_1")
 
 
 def load_episodes(folders, relabel: dict | None = None) -> pd.DataFrame:
