@@ -57,8 +57,10 @@ def run(quick: bool = False) -> dict:
         s = pd.read_csv(summary)
         rew = s[(s.metric == "reward") & (s["map"] == "Combined")].set_index("method")
         for method, r in rew.iterrows():
+            paper = (f"paper {r['paper_mean']:.0f}" if pd.notna(r["paper_mean"])
+                     else "no paper figure")
             out[f"table2_{method}_combined_reward"] = fig(r["mean"], f"reward (± {r['ci95']:.0f}, "
-                                                          f"paper {r['paper_mean']:.0f})")
+                                                          f"{paper})")
         imp = REPO_ROOT / "results" / "table2" / "improvements.csv"
         if imp.exists():
             for r in pd.read_csv(imp).itertuples():
