@@ -43,6 +43,7 @@ from scipy.stats import spearmanr
 from . import artifacts
 from .config import Config
 from .evaluation import _map
+from .grid import UNKNOWN
 from .imagined import (CONFIDENT_WALL, KINDS, LOOKAHEAD_SCORED, PLANNER_KINDS,  # noqa: F401
                        PROBE_KINDS, ImaginedSimulator, LookaheadPlanner, imagined_walls,
                        lookahead_scores)
@@ -53,11 +54,59 @@ from .registry import make_planner, make_predictor, predictor_factory
 from .rl.plus import VALIDATION_STARTS_SEED, check_not_test
 from .rl.plus_rollout import RolloutConfig, collection_maps, paired_rewards
 from .rl.plus_rollout import validate as ro_validate
-from .rl.slots import SLOTS, plus_observation
+from .rl.slots import SLOTS, plus_observation, union_slots
 from .simulator import Simulator
 from .sources import generated_map, maps_for
 from .starts import draw_eval_starts
 from .tables import mean_ci
+
+
+def error_weights(sim: Simulator, decision) -> np.ndarray:
+    """float64 [H, W]: for each unknown cell, the probability that the current prediction is
+    wrong there (``1 - mean`` where the mean reaches the wall threshold, else ``mean``); 0 on
+    known cells."""
+    mean = decision.mean.astype(np.float64)
+    w = np.where(mean >= sim.predictor.wall_threshold, 1.0 - mean, mean)
+    w[sim.observed != UNKNOWN] = 0.0
+    return w
+
+
+def weighted_lookahead_scores(isim: ImaginedSimulator, decision, frontiers,
+                              weights: np.ndarray) -> np.ndarray:
+    """float64 [len(frontiers)]: for each frontier, the sum of ``weights`` over the cells a drive
+    there reveals on ``isim``'s imagined map, per step driven (horizon 1; with weights 1 on the
+    unknown cells, :func:`~mapexrl.imagined.lookahead_scores`)."""
+    out = np.zeros(len(frontiers))
+    for i, k in enumerate(frontiers):
+        isim.copy_state()
+        unknown0, steps0 = isim.observed == UNKNOWN, isim.steps
+        isim.drive(decision, int(k))
+        out[i] = float(weights[unknown0 & (isim.observed != UNKNOWN)].sum()) / max(
+            isim.steps - steps0, 1)
+    return out
+
+
+class ErrorLookaheadPlanner(LookaheadPlanner):
+    """Tried in session 15, not adopted: the optimistic lookahead (visibility without the
+    predicted walls), each revealed cell weighted by the probability that the current prediction
+    is wrong there (:func:`error_weights`), so that the prediction says what a view is worth and
+    not what can be seen. ``--methods mapexrl.lookahead:ErrorLookaheadPlanner``."""
+
+    def __init__(self):
+        super().__init__("optimistic", 1)
+        self.name = "lookahead_error_1"
+        self.uses_prediction = True
+
+    def choose(self, decision) -> int:
+        sim = decision.sim
+        if self._isim is None or self._isim.real is not sim:
+            self._isim = ImaginedSimulator(sim)
+        ks = union_slots(decision, sim.cfg, SLOTS["no_pred_plus"]).index
+        ks = ks[ks >= 0]
+        self._isim.imagine(imagined_walls(sim, decision, "optimistic"))
+        score = weighted_lookahead_scores(self._isim, decision, ks, error_weights(sim, decision))
+        return int(ks[int(np.argmax(score))])
+
 
 def lookahead_planners(kinds, horizons, methods=()) -> dict[str, Planner]:
     """The rule, then one :class:`LookaheadPlanner` per kind and horizon, then the evaluation

@@ -103,6 +103,32 @@ def test_probe_replays_collected_episodes_and_tabulates(tmp_path):
     assert again.read_text() == md.read_text()
 
 
+def test_error_weighted_lookahead(sim):
+    """Weights 1 on the unknown give the plain optimistic scores; the planner takes the best
+    error-weighted score; the weights are the chance that the prediction is wrong."""
+    from mapexrl.grid import UNKNOWN
+    from mapexrl.rl.slots import SLOTS, union_slots
+    d = sim.decide()
+    ks = union_slots(d, sim.cfg, SLOTS["no_pred_plus"]).index
+    ks = ks[ks >= 0]
+    isim = la.ImaginedSimulator(sim)
+    isim.imagine(la.imagined_walls(sim, d, "optimistic"))
+    ones = (sim.observed == UNKNOWN).astype(np.float64)
+    plain = la.lookahead_scores(isim, d, ks, 1)[:, 0]
+    assert np.array_equal(la.weighted_lookahead_scores(isim, d, ks, ones), plain)
+    w = la.error_weights(sim, d)
+    t = sim.predictor.wall_threshold
+    unknown = sim.observed == UNKNOWN
+    assert np.all(w[~unknown] == 0) and np.all((w >= 0) & (w <= max(t, 1 - t) + 1e-6))
+    wall = unknown & (d.mean >= t)
+    assert np.allclose(w[wall], 1 - d.mean[wall]) and np.allclose(w[unknown & ~wall], d.mean[unknown & ~wall])
+    planner = la.ErrorLookaheadPlanner()
+    scores = la.weighted_lookahead_scores(isim, d, ks, w)
+    assert planner.choose(d) == ks[int(np.argmax(scores))] and planner.uses_prediction
+    assert planner.name == "lookahead_error_1"
+    assert sim.observed[unknown].size and np.array_equal(sim.observed == UNKNOWN, unknown)  # real map untouched
+
+
 def test_a_replay_that_leaves_the_collected_episode_is_an_error(tmp_path):
     cfg = ro.PROFILES["smoke"]
     ro.collect(tmp_path / "data", cfg, progress=False)
