@@ -159,6 +159,9 @@ def _cmd_train_plus(args) -> int:
                          "paper's SAC; MapExRL+ takes its own (python -m mapexrl.rl.plus --help)")
     base, lookahead = args.variant.removesuffix("_lookahead"), args.variant.endswith("_lookahead")
     quick = args.profile == "quick"
+    if quick and not args.out:
+        raise ValueError("--profile quick needs --out: the default folder holds the committed "
+                         f"policy ({artifacts.policy_path(args.variant).parent})")
     cfg = plus.PROFILES[{(True, False): "smoke", (False, False): "full",
                          (True, True): "smoke_lookahead", (False, True): "lookahead"}[quick, lookahead]]
     cfg = replace(cfg, seed=args.train_seed, **({"threads": args.threads} if args.threads else {}))

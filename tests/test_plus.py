@@ -405,6 +405,8 @@ def test_cli_train_runs_the_successors(tmp_path, monkeypatch, capsys):
     assert cli.main(["train", "no_pred_plus_lookahead", "--profile", "quick", "--out", str(tmp_path)]) == 0
     assert seen["variant"] == "no_pred_plus" and seen["out"] == str(tmp_path)
     assert seen["cfg"] == replace(plus.PROFILES["smoke_lookahead"], seed=0)
+    assert cli.main(["train", "no_pred_plus_lookahead", "--profile", "quick"]) == 2
+    assert "--profile quick needs --out" in capsys.readouterr().err
     assert cli.main(["train", "mapexrl_plus", "--reward-scale", "2"]) == 2
     assert "options of the paper's SAC" in capsys.readouterr().err
 
