@@ -2,10 +2,11 @@
 ``mapexrl.planning_value`` on maps that are not test maps, scoring many sums and stop thresholds
 on the same decisions (what the library's benchmark does for its two uncertainties only).
 
-    python -m benchmarks.score_sweep PREDICTOR PICKLE [MAPS]
+    python -m benchmarks.score_sweep PREDICTOR PICKLE [MAPS] [STOPS]
 
 MAPS: ``train`` (the KTH training maps) or ``A-B`` (generated plans of seeds A..B-1, default
-71000-71008). Printed: Spearman rho and top-1 of each (sum @ stop threshold) with the paired
+71000-71008); STOPS: comma-separated stop thresholds (default 0.5,0.65,0.8; 0.8 is always
+added, the ground-truth visibility uses it). Printed: Spearman rho and top-1 of each (sum @ stop threshold) with the paired
 bootstrap CI of its rho minus the utility score's, the visible ratios, the free-cell probability.
 Sums: ``var`` (across-member variance), ``pq`` (p(1 - p) of the mean), ``err`` (min(p, 1 - p)),
 ``var+pq``, ``unk`` (unknown cells), ``sqrtvar``, on unknown cells. The outputs of session 9 are in
@@ -31,7 +32,8 @@ def main() -> None:
     cfg = Config(); pv = PlanningValueConfig()
     maps_ = parse_maps(arg if arg == "train" else f"generated:{arg}")
     starts = load_eval_starts(maps_, n=pv.starts_per_map)
-    THR = (0.5, 0.65, 0.8)
+    THR = tuple(sorted({0.8, *(float(x) for x in sys.argv[4].split(","))})) if len(sys.argv) > 4 \
+        else (0.5, 0.65, 0.8)
     rows = []
     t0 = time.time()
     for m in maps_:

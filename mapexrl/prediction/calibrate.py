@@ -12,7 +12,7 @@ buildings' other floors it trained on, 0.5 scored about 0.01 IoU better: ``docs/
   20 / 40 / 60 / 80 % coverage) of the nine KTH *training* maps, each predicted by the
   building-held-out twin of the ensemble (``--held-out-root``), which never saw a floor of its
   building. ``--maps generated:A-B`` scores the ensemble itself on generated plans instead.
-* **Choice**: on the grid 0.20, 0.25, ..., 0.70, the threshold with the highest mean over the
+* **Choice**: on the grid 0.10, 0.15, ..., 0.70, the threshold with the highest mean over the
   four coverage levels of the mean IoU at that level (ties: the one nearest 0.5).
 
 ``python -m mapexrl.prediction.calibrate [--weights W] [--held-out-root R] [--maps M] [--write]``
@@ -44,8 +44,9 @@ from ..registry import held_out_factory as registry_held_out
 from ..starts import load_eval_starts
 from .quality import LEVELS, test_snapshots
 
-#: the thresholds tried
-GRID = tuple(np.round(np.arange(0.20, 0.7001, 0.05), 2))
+#: the thresholds tried (from 0.10: the building-scale predictor, trained with a committing loss,
+#: puts its best cut near 0.2, the edge of the first grid)
+GRID = tuple(np.round(np.arange(0.10, 0.7001, 0.05), 2))
 
 
 def sweep(maps_: Sequence[Map], predictor_for: Callable[[Map], Predictor],
