@@ -128,6 +128,25 @@ def test_finetuned_ensemble_loads_as_a_predictor_and_refuses_test_maps(tmp_path)
         finetune_ensemble([test_map], tmp_path / "bad", tmp_path / "ens" / "trunk", "quick")
 
 
+def test_finetune_steps_override_is_trained_and_recorded(tmp_path):
+    import json
+    from mapexrl.prediction.finetune import MEMBERS, finetune_ensemble
+    from mapexrl.sources import generated_map
+
+    pretrain_trunk(tmp_path / "ens" / "trunk", PROFILES["quick"], SMALL, progress=False)
+    maps_ = [generated_map(7)]
+    steps = PROFILES["quick"].steps + 3
+    out = finetune_ensemble(maps_, tmp_path / "ens", tmp_path / "ens" / "trunk", "quick",
+                            members=MEMBERS[:1], progress=False, steps=steps)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["finetune"]["steps"] == steps
+    log = (out / "member_0" / "train_log.csv").read_text().strip().splitlines()
+    assert int(log[-1].split(",")[0]) == steps
+    with pytest.raises(ValueError, match="at least 1"):
+        finetune_ensemble(maps_, tmp_path / "bad", tmp_path / "ens" / "trunk", "quick",
+                          members=MEMBERS[:1], progress=False, steps=0)
+
+
 def test_a_broken_weights_file_gets_one_line_naming_it(tmp_path):
     from mapexrl.prediction.model import WeightsError, load_network
 

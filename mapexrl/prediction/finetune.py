@@ -106,13 +106,14 @@ def finetune_ensemble(maps_: list[Map], out_dir: str | Path = DEFAULT_FFC_WEIGHT
                       trunk_dir: str | Path = DEFAULT_TRUNK, profile: str = "paper",
                       held_out_building: str | None = None, members=MEMBERS,
                       progress: bool = True, max_minutes: float | None = None,
-                      only: Sequence[int] | None = None, threads: int | None = None
-                      ) -> Path | None:
+                      only: Sequence[int] | None = None, threads: int | None = None,
+                      steps: int | None = None) -> Path | None:
     """Fine-tune every member from the trunk and write the manifest; resumable (finished members
     are kept, the member in progress resumes from its checkpoint). ``maps_``: the KTH training
     maps (a test map is an error). ``only``: fine-tune just these member indices and write no
     manifest (so that members can train in parallel processes; a last call without ``only``
     finds them finished and writes it). ``threads``: torch threads (default: the profile's).
+    ``steps``: fine-tuning steps per member (default: the profile's; recorded in the manifest).
     Returns the weights folder, or None when ``max_minutes`` ended this call first or ``only``
     left members to do."""
     out, trunk_dir = Path(out_dir), Path(trunk_dir)
@@ -128,6 +129,10 @@ def finetune_ensemble(maps_: list[Map], out_dir: str | Path = DEFAULT_FFC_WEIGHT
     sets = ensemble_sets(len(members), held_out_building, kth_ids=list(by_id),
                          generated_seeds=())
     base = PROFILES[profile]
+    if steps is not None:
+        if steps < 1:
+            raise ValueError(f"--steps {steps}: at least 1 fine-tuning step")
+        base = replace(base, steps=steps)
     t0 = time.perf_counter()
     done = []
     if only is not None and not set(only) <= set(range(len(members))):
@@ -178,12 +183,15 @@ def main(argv=None) -> int:
                    help="comma-separated member indices to fine-tune now (no manifest is written; "
                         "run once more without it when all are done)")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default 2)")
+    p.add_argument("--steps", type=int, default=None,
+                   help=f"fine-tuning steps per member (default {PROFILES['paper'].steps})")
     a = p.parse_args(argv)
     maps_ = maps_for("train", a.data).maps
     members = MEMBERS[:1] if a.held_out_building else MEMBERS
     only = [int(k) for k in a.members.split(",")] if a.members else None
     done = finetune_ensemble(maps_, a.out, a.trunk, a.profile, a.held_out_building, members,
-                             max_minutes=a.max_minutes, only=only, threads=a.threads)
+                             max_minutes=a.max_minutes, only=only, threads=a.threads,
+                             steps=a.steps)
     print(f"finished: {done}" if done else ("members done; rerun without --members to write the "
                                              "manifest" if only else
                                              f"stopped after {a.max_minutes} min; rerun to continue"))
