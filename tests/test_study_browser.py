@@ -6,9 +6,11 @@ interface, checks that it fits a 1280 x 720 window, clicks three frontiers on th
 that the maps and the budget change each time) and plays on until the episode ends. The session
 file must be saved and counted by Table I's loader with the notebook's own filter.
 
-It records the click-to-update times (``study_click_max_s`` in results/benchmarks.json; never
-asserted: a timing must not fail CI) and saves its screenshots under work/study_browser/; the
-one after the third click replaces figures/user_study_interface.png.
+It prints the click-to-update times (never asserted: a timing must not fail CI) and saves its
+screenshots under work/study_browser/. With ``MAPEXRL_RECORD_STUDY=1`` it also records them
+(``study_click_max_s`` in results/benchmarks.json) and the screenshot after the third click
+replaces figures/user_study_interface.png; without it a test run leaves every tracked file as
+it was.
 
 Chromium is the Debian package (``environment/setup_env.sh`` installs it when run as root with
 apt); Playwright drives it through ``executable_path`` and never downloads a browser. Without
@@ -172,7 +174,7 @@ def _record_benchmark(clicks: list[float]) -> None:
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO_ROOT,
                             capture_output=True, text=True).stdout.strip()
     meta["study_browser"] = {
-        "command": "python -m pytest -q tests/test_study_browser.py", "code_version": commit,
+        "command": "MAPEXRL_RECORD_STUDY=1 python -m pytest -q tests/test_study_browser.py", "code_version": commit,
         "load_average_1min": round(os.getloadavg()[0], 2),  # other work on the machine meanwhile
         "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"}
@@ -289,7 +291,9 @@ def test_play_the_study_in_a_real_browser(lab):
     rows = us.load_sessions(lab["dir"] / "sessions", table1=filt)
     assert list(rows["row"]) == ["Human (ours) R1"] and list(rows["map"]) == ["Map 1"]
     assert _tracked_changes() == committed, "playing changed committed files"
-    shutil.copyfile(SHOTS / "02_three_clicks.png", REPO_ROOT / "figures" / "user_study_interface.png")
-    _record_benchmark(clicks)
+    if os.environ.get("MAPEXRL_RECORD_STUDY") == "1":
+        shutil.copyfile(SHOTS / "02_three_clicks.png",
+                        REPO_ROOT / "figures" / "user_study_interface.png")
+        _record_benchmark(clicks)
     print(f"study clicks: {len(clicks)}, first {clicks[0]:.2f} s, max {max(clicks):.2f} s: "
           + ", ".join(f"{c:.2f}" for c in clicks))
