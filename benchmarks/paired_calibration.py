@@ -23,11 +23,11 @@ def paired(base: pd.DataFrame, new: pd.DataFrame, threshold: float) -> pd.DataFr
         missing = set(KEYS + ["iou"]) - set(df.columns)
         if missing:
             raise SystemExit(f"{name}: not a calibrate CSV (missing columns {sorted(missing)})")
-    pick = lambda df: df[np.isclose(df.threshold, threshold)]
-    m = pick(base).merge(pick(new), on=KEYS, suffixes=("_base", "_new"))
+    base, new = (df[np.isclose(df.threshold, threshold)] for df in (base, new))
+    m = base.merge(new, on=KEYS, suffixes=("_base", "_new"))
     if m.empty:
         raise SystemExit(f"no snapshot in common at threshold {threshold}")
-    if len(m) != len(pick(base)) or len(m) != len(pick(new)):
+    if not len(m) == len(base) == len(new):
         raise SystemExit("the two runs do not hold the same snapshots")
     return m.assign(base=m.iou_base, new=m.iou_new, d=m.iou_new - m.iou_base)
 
