@@ -40,7 +40,9 @@ DEFAULT_FFC_WEIGHTS = DEFAULT_TRUNK.parent
 class FinetuneConfig(PretrainConfig):
     """:class:`~.pretrain.PretrainConfig` with the fine-tuning's defaults and the KTH share."""
 
-    steps: int = 300
+    steps: int = 900
+    """900 since session 19 (300 before): chosen on the building-held-out validation of the nine
+    training maps (docs/predictor.md, "Longer fine-tuning")."""
     lr: float = 5e-4
     pool_size: int = 16
     kth_fraction: float = 0.7
