@@ -14,6 +14,10 @@ buildings' other floors it trained on, 0.5 scored about 0.01 IoU better: ``docs/
   building. ``--maps generated:A-B`` scores the ensemble itself on generated plans instead.
 * **Choice**: on the grid 0.10, 0.15, ..., 0.70, the threshold with the highest mean over the
   four coverage levels of the mean IoU at that level (ties: the one nearest 0.5).
+* **Rule** (``--rule``, :mod:`.walls`): ``threshold`` (the mean cut at the threshold, what the
+  library applies) or ``ridge`` (the cut kept on the ridges of the mean, on a grid from 0.05);
+  the sweep of another rule than ``threshold`` is written beside, with the suffix ``_<rule>``,
+  and is not written to the manifests (the library cuts at the threshold only).
 
 ``python -m mapexrl.prediction.calibrate [--weights W] [--held-out-root R] [--maps M] [--write]``
 prints the sweep, writes it to ``<results>/wall_threshold.{csv,md}`` and a figure, and with
@@ -43,17 +47,21 @@ from ..registry import ensemble
 from ..registry import held_out_factory as registry_held_out
 from ..starts import load_eval_starts
 from .quality import LEVELS, test_snapshots
+from .walls import WALL_RULES, check_rule, predicted_walls
 
 #: the thresholds tried (from 0.10: the building-scale predictor, trained with a committing loss,
 #: puts its best cut near 0.2, the edge of the first grid)
 GRID = tuple(np.round(np.arange(0.10, 0.7001, 0.05), 2))
+#: the grid of the ridge rule, whose best cut lies lower (a thin line costs few false walls)
+RIDGE_GRID = tuple(np.round(np.arange(0.05, 0.5001, 0.05), 2))
 
 
 def sweep(maps_: Sequence[Map], predictor_for: Callable[[Map], Predictor],
           thresholds: Sequence[float] = GRID, n_starts: int = 3, levels=LEVELS,
-          progress: bool = True) -> pd.DataFrame:
+          progress: bool = True, rule: str = "threshold") -> pd.DataFrame:
     """One row per (snapshot, threshold): the IoU of ``predictor_for(map)``'s mean binarised at
-    the threshold."""
+    the threshold under the wall ``rule`` (:func:`.walls.predicted_walls`)."""
+    check_rule(rule)
     starts = load_eval_starts(maps_, n=n_starts)
     snaps = test_snapshots(maps_, starts, n_starts=n_starts, levels=levels, progress=progress)
     by_id = {m.map_id: m for m in maps_}
@@ -67,7 +75,8 @@ def sweep(maps_: Sequence[Map], predictor_for: Callable[[Map], Predictor],
         mean, _ = predictors[m.map_id].predict(s["observed"])
         for t in thresholds:
             rows.append({"map": m.map_id, "snapshot": k, "level": s["level"], "threshold": float(t),
-                         "iou": metrics[m.map_id](mean >= t, s["observed"])})
+                         "iou": metrics[m.map_id](predicted_walls(mean, t, rule),
+                                                  s["observed"])})
     return pd.DataFrame(rows)
 
 
@@ -185,9 +194,15 @@ def main(argv=None) -> int:
                     help="folder for wall_threshold.{csv,md,png} (default results/predictor, "
                          "or results/<weights name> for another ensemble)")
     ap.add_argument("--starts", type=int, default=3, help="starts per map")
+    ap.add_argument("--rule", default="threshold", choices=WALL_RULES,
+                    help="how the mean becomes walls (mapexrl.prediction.walls; default "
+                         "threshold, the library's)")
     ap.add_argument("--write", action="store_true",
                     help="record the choice in the manifests of the ensemble and its twins")
     args = ap.parse_args(argv)
+    if args.write and args.rule != "threshold":
+        raise SystemExit(f"--write with --rule {args.rule}: the library cuts the mean at the "
+                         "threshold only, so only --rule threshold is recorded in manifests")
     weights = Path(args.weights)
     if not (weights / "manifest.json").exists():
         raise SystemExit(f"{weights / 'manifest.json'}: no ensemble here")
@@ -204,14 +219,19 @@ def main(argv=None) -> int:
         factory, what = (lambda m: main_ensemble), f"{_relative(weights)} on the plans {args.maps}"
         title = f"Wall threshold on validation: {_relative(weights)}, plans {args.maps}"
     maps_ = parse_maps(args.maps)
-    df = sweep(maps_, factory, n_starts=args.starts)
+    grid = GRID if args.rule == "threshold" else RIDGE_GRID
+    df = sweep(maps_, factory, thresholds=grid, n_starts=args.starts, rule=args.rule)
     chosen = choose(df)
     results = Path(args.results) if args.results else (
         Path("results/predictor") if default else Path("results") / weights.name)
     results.mkdir(parents=True, exist_ok=True)
-    suffix = "" if args.maps == "train" else "_" + args.maps.replace(":", "_")
+    suffix = ("" if args.maps == "train" else "_" + args.maps.replace(":", "_")) + \
+        ("" if args.rule == "threshold" else f"_{args.rule}")
     command = "python -m mapexrl.prediction.calibrate " + " ".join(sys.argv[1:] if argv is None else argv)
     df.to_csv(results / f"wall_threshold{suffix}.csv", index=False)
+    if args.rule != "threshold":
+        what += f", walls by the `{args.rule}` rule (`mapexrl.prediction.walls`)"
+        title += f", {args.rule} rule"
     text = markdown(df, chosen, what, command)
     (results / f"wall_threshold{suffix}.md").write_text(text)
     fig_path = (Path("figures/predictor_wall_threshold.png") if default and not suffix
