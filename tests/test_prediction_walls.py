@@ -78,7 +78,7 @@ def test_sweep_takes_the_rule(small_map):
     df = calibrate.sweep([small_map], lambda m: pred, thresholds=(0.3, 0.45), n_starts=1,
                          levels=(0.2,), progress=False, rule="ridge")
     assert len(df) > 0 and set(df.threshold) == {0.3, 0.45}
-    assert (df[df.threshold == 0.45].iou < df[df.threshold == 0.3].iou).all()
+    assert (df[df.threshold == 0.45].iou.values < df[df.threshold == 0.3].iou.values).all()
 
 
 def test_bad_rules_and_inputs_are_named():
