@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .data import FACTOR
+from .data import FACTOR, block_count, to_fine
 
 #: the rules :func:`predicted_walls` knows
 WALL_RULES = ("threshold", "ridge")
@@ -42,8 +42,7 @@ def block_mean(a: np.ndarray, factor: int = FACTOR) -> np.ndarray:
     h, w = a.shape
     ph, pw = (-h) % factor, (-w) % factor
     s = np.pad(a, ((0, ph), (0, pw))).reshape((h + ph) // factor, factor, (w + pw) // factor, factor)
-    n = np.pad(np.ones_like(a), ((0, ph), (0, pw))).reshape(s.shape)
-    return (s.sum(axis=(1, 3)) / n.sum(axis=(1, 3))).astype(np.float32)
+    return (s.sum(axis=(1, 3)) / block_count(np.ones(a.shape, bool), factor)).astype(np.float32)
 
 
 def ridge_blocks(p: np.ndarray) -> np.ndarray:
@@ -75,8 +74,7 @@ def ridge_blocks_reference(p: np.ndarray) -> np.ndarray:
     return out
 
 
-def predicted_walls(mean: np.ndarray, threshold: float, rule: str = "threshold",
-                    factor: int = FACTOR) -> np.ndarray:
+def predicted_walls(mean: np.ndarray, threshold: float, rule: str = "threshold") -> np.ndarray:
     """bool [H, W]: the predicted walls of ``mean`` (map cells) under ``rule`` at ``threshold``
     (the module docstring). For ``ridge`` the cut and the ridge are taken on the block means of
     the predictor's grid and repeated back to the map cells."""
@@ -88,7 +86,5 @@ def predicted_walls(mean: np.ndarray, threshold: float, rule: str = "threshold",
         raise ValueError(f"predicted mean of shape {mean.shape}: expected a 2-d map")
     if rule == "threshold":
         return mean >= threshold
-    coarse = block_mean(mean, factor)
-    keep = (coarse >= threshold) & ridge_blocks(coarse)
-    h, w = mean.shape
-    return np.repeat(np.repeat(keep, factor, 0), factor, 1)[:h, :w]
+    coarse = block_mean(mean)
+    return to_fine((coarse >= threshold) & ridge_blocks(coarse), mean.shape)
