@@ -17,6 +17,7 @@ import numpy as np
 
 from .config import MetricConfig
 from .grid import OCCUPIED, UNKNOWN
+from .walls import check_rule, predicted_walls
 
 
 @nb.njit(cache=True)
@@ -95,11 +96,13 @@ class IoUMetric:
         valid_space: room labels (> 0 inside a room) or a bool room mask.
         cfg: dilation size and occupancy threshold.
         wall_threshold: the predictor's threshold (``Predictor.wall_threshold``), used unless
-            ``cfg.occupied_threshold`` is set: a probability map counts mean >= it as a wall.
+            ``cfg.occupied_threshold`` is set: a probability map counts mean >= it as a wall ...
+        wall_rule: ... under this rule of :mod:`mapexrl.walls` (``Predictor.wall_rule``).
     """
 
     def __init__(self, ground_truth: np.ndarray, valid_space: np.ndarray,
-                 cfg: MetricConfig = MetricConfig(), wall_threshold: float = 0.5):
+                 cfg: MetricConfig = MetricConfig(), wall_threshold: float = 0.5,
+                 wall_rule: str = "threshold"):
         if ground_truth.shape != valid_space.shape:
             raise ValueError(f"ground truth {ground_truth.shape} and valid space "
                              f"{valid_space.shape} differ in shape")
@@ -108,6 +111,7 @@ class IoUMetric:
                                else wall_threshold)
         if not 0.0 < self.threshold < 1.0:
             raise ValueError(f"wall threshold {self.threshold}: expected a probability in (0, 1)")
+        self.rule = check_rule(wall_rule)
         self.ground_truth = np.ascontiguousarray(ground_truth, dtype=np.bool_)
         self.valid = np.ascontiguousarray(valid_space > 0)
         self.ground_truth_dilated = dilate(self.ground_truth, cfg.dilation_cells)
@@ -122,7 +126,7 @@ class IoUMetric:
         if predicted.dtype == np.bool_:
             pred_occ = predicted
         else:
-            pred_occ = predicted >= self.threshold
+            pred_occ = predicted_walls(predicted, self.threshold, self.rule)
         tp, fp, fn = _iou_counts(np.ascontiguousarray(pred_occ),
                                  np.ascontiguousarray(observed, dtype=np.float32),
                                  self.ground_truth, self.ground_truth_dilated, self.valid,
@@ -136,7 +140,8 @@ class IoUMetric:
 
 def predicted_iou(predicted: np.ndarray, observed: np.ndarray, ground_truth: np.ndarray,
                   valid_space: np.ndarray, cfg: MetricConfig = MetricConfig()) -> float:
-    """One-off IoU; use :class:`IoUMetric` when scoring the same map repeatedly."""
+    """One-off IoU (the plain cut at ``cfg``'s threshold, else 0.5); use :class:`IoUMetric`
+    when scoring the same map repeatedly."""
     return IoUMetric(ground_truth, valid_space, cfg)(predicted, observed)
 
 

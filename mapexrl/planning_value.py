@@ -64,6 +64,7 @@ from .scoring import UNCERTAINTY_FIELDS, FrontierRaycaster, uncertainty_fields
 from .simulator import Decision, Simulator
 from .sources import generated_map, maps_for
 from .progress import tqdm
+from .walls import predicted_walls
 
 PredictorSpec = Union[str, Predictor, Callable[[Map], Predictor]]
 
@@ -124,7 +125,7 @@ def wrong_cells(mean: np.ndarray, observed: np.ndarray, metric: IoUMetric) -> np
     in a room with no true wall within it (FP). P_m as the metric builds it (observed cells take
     their observed value)."""
     unknown = observed == UNKNOWN
-    p_m = np.where(unknown, mean >= metric.threshold, observed == OCCUPIED)
+    p_m = np.where(unknown, predicted_walls(mean, metric.threshold, metric.rule), observed == OCCUPIED)
     p_d = dilate(p_m, metric.cfg.dilation_cells)
     g = metric.ground_truth
     return (g & ~p_d) | (~g & p_m & metric.valid & ~metric.ground_truth_dilated)

@@ -14,6 +14,7 @@ import numpy as np
 from scipy import ndimage
 
 from .grid import OCCUPIED, UNKNOWN
+from .walls import predicted_walls
 
 
 def copy_known(observed: np.ndarray, mean: np.ndarray, variance: np.ndarray) -> None:
@@ -28,8 +29,11 @@ class Predictor(ABC):
 
     #: short name used in result tables
     name: str = "predictor"
-    #: the binary predicted map of the IoU (SPEC section 5) counts mean >= this as a wall
+    #: the binary predicted map of the IoU (SPEC section 5) counts mean >= this as a wall ...
     wall_threshold: float = 0.5
+    #: ... under this rule of :mod:`mapexrl.walls` (``threshold``: the plain cut; ``ridge``: the
+    #: cut kept on the ridges of the mean)
+    wall_rule: str = "threshold"
 
     @abstractmethod
     def predict(self, observed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -37,6 +41,11 @@ class Predictor(ABC):
 
     def __call__(self, observed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self.predict(observed)
+
+    def walls(self, mean: np.ndarray) -> np.ndarray:
+        """bool [H, W]: the walls of the binary predicted map of ``mean`` (this predictor's
+        threshold and rule; known cells are the metric's to take from the observed map)."""
+        return predicted_walls(mean, self.wall_threshold, self.wall_rule)
 
 
 class ObservedOnlyPredictor(Predictor):

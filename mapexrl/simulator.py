@@ -213,7 +213,7 @@ class Simulator:
         self.cfg = cfg
         self.lidar = Lidar(m.shape, cfg.lidar, cfg.grid)
         self.metric = IoUMetric(m.ground_truth, m.valid_space, cfg.metric,
-                                predictor.wall_threshold)
+                                predictor.wall_threshold, predictor.wall_rule)
         self.raycaster = FrontierRaycaster(m.shape, cfg.scoring, m.resolution_m)
         self.observed = new_observed_map(m.shape)
         exterior = m.exterior

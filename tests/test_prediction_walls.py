@@ -1,4 +1,4 @@
-"""The wall rules of ``mapexrl.prediction.walls`` and the calibration's ``--rule``."""
+"""The wall rules of ``mapexrl.walls`` and the calibration's ``--rule``."""
 from __future__ import annotations
 
 import numpy as np
@@ -10,8 +10,8 @@ from mapexrl.metrics import IoUMetric
 from mapexrl.predictors import FixedPredictor
 from mapexrl.prediction import calibrate
 from mapexrl.prediction.data import FACTOR, to_fine
-from mapexrl.prediction.walls import (block_mean, check_rule, predicted_walls, ridge_blocks,
-                                      ridge_blocks_reference)
+from mapexrl.walls import (BLOCK, block_mean, check_rule, predicted_walls, ridge_blocks,
+                           ridge_blocks_reference)
 
 
 @pytest.mark.parametrize("seed", range(5))
@@ -88,5 +88,45 @@ def test_bad_rules_and_inputs_are_named():
         predicted_walls(np.zeros((4, 4)), 1.2, "ridge")
     with pytest.raises(ValueError, match="expected a 2-d map"):
         predicted_walls(np.zeros((2, 4, 4)), 0.3, "ridge")
-    with pytest.raises(SystemExit, match="only --rule threshold is recorded"):
-        calibrate.main(["--rule", "ridge", "--write"])
+
+
+def test_the_block_is_the_predictors_grid():
+    assert BLOCK == FACTOR
+
+
+def test_ensemble_reads_the_rule_and_the_metric_applies_it(tmp_path, small_map):
+    """A manifest's wall_rule reaches the predictor, the simulator's metric and the quality
+    tables; an unknown rule is named with its manifest."""
+    import json
+    from mapexrl.prediction.ensemble import EnsemblePredictor
+    from mapexrl.simulator import Simulator
+    folder = tmp_path / "w"
+    folder.mkdir()
+    manifest = {"model": {}, "members": []}             # no member is needed to read the cut
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    assert EnsemblePredictor(folder, device="cpu").wall_rule == "threshold"   # none recorded
+    calibrate.write_threshold([folder / "manifest.json"], 0.2, {"command": "test"}, rule="ridge")
+    ens = EnsemblePredictor(folder, device="cpu")
+    assert (ens.wall_threshold, ens.wall_rule) == (0.2, "ridge")
+    sim = Simulator(small_map, ens)
+    assert (sim.metric.threshold, sim.metric.rule) == (0.2, "ridge")
+    mean = np.random.default_rng(0).random(small_map.shape).astype(np.float32)
+    assert np.array_equal(ens.walls(mean), predicted_walls(mean, 0.2, "ridge"))
+    manifest["wall_rule"] = "thin"
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(ValueError, match=r"manifest.json: wall_rule 'thin' is not one of"):
+        EnsemblePredictor(folder, device="cpu")
+    with pytest.raises(ValueError, match="unknown wall rule"):
+        calibrate.write_threshold([folder / "manifest.json"], 0.2, {}, rule="thin")
+
+
+def test_metric_cuts_a_probability_map_by_its_rule(small_map):
+    m = small_map
+    obs = new_observed_map(m.shape)
+    mean = to_fine(ndimage.gaussian_filter(block_mean(m.ground_truth.astype(np.float32)), 1.5),
+                   m.shape).astype(np.float32)
+    for rule in ("threshold", "ridge"):
+        metric = IoUMetric(m.ground_truth, m.valid_space, wall_threshold=0.1, wall_rule=rule)
+        assert metric(mean, obs) == metric(predicted_walls(mean, 0.1, rule), obs)
+    with pytest.raises(ValueError, match="unknown wall rule"):
+        IoUMetric(m.ground_truth, m.valid_space, wall_rule="thin")

@@ -40,7 +40,7 @@ def error_profile(maps_, snaps, ensemble) -> pd.DataFrame:
         m, obs = by_id[s["map"]], s["observed"]
         unknown = (obs == UNKNOWN) & m.building_mask
         mean, var = ensemble.predict(obs)
-        walls = mean >= ensemble.wall_threshold
+        walls = ensemble.walls(mean)
         wrong = (walls != m.ground_truth)[unknown]
         truth = m.ground_truth[unknown]
         dist = ndi.distance_transform_edt(obs == UNKNOWN)[unknown]
@@ -82,7 +82,7 @@ def score_aurocs(maps_, snaps, ensemble: EnsemblePredictor) -> pd.DataFrame:
                   "var, Gaussian 1 cell": ndi.gaussian_filter(var, 1),
                   "logit var": np.log(q / (1 - q)).var(0), "mean p": mean, "p(1 - p)": mean * (1 - mean)}
         unknown = (obs == UNKNOWN) & m.building_mask
-        walls = to_fine(mean, m.shape) >= ensemble.wall_threshold
+        walls = ensemble.walls(to_fine(mean, m.shape))
         wrong = (walls != m.ground_truth)[unknown]
         row = {"level": s["level"]}
         row.update({k: quality.auroc(to_fine(v, m.shape)[unknown], wrong) for k, v in scores.items()})

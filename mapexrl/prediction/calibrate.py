@@ -14,10 +14,10 @@ buildings' other floors it trained on, 0.5 scored about 0.01 IoU better: ``docs/
   building. ``--maps generated:A-B`` scores the ensemble itself on generated plans instead.
 * **Choice**: on the grid 0.10, 0.15, ..., 0.70, the threshold with the highest mean over the
   four coverage levels of the mean IoU at that level (ties: the one nearest 0.5).
-* **Rule** (``--rule``, :mod:`.walls`): ``threshold`` (the mean cut at the threshold, what the
-  library applies) or ``ridge`` (the cut kept on the ridges of the mean, on a grid from 0.05);
-  the sweep of another rule than ``threshold`` is written beside, with the suffix ``_<rule>``,
-  and is not written to the manifests (the library cuts at the threshold only).
+* **Rule** (``--rule``, :mod:`mapexrl.walls`): ``threshold`` (the mean cut at the threshold) or
+  ``ridge`` (the cut kept on the ridges of the mean, on a grid from 0.05); the sweep of another
+  rule than ``threshold`` is written beside, with the suffix ``_<rule>``, and ``--write``
+  records the rule as ``wall_rule`` beside the threshold.
 
 ``python -m mapexrl.prediction.calibrate [--weights W] [--held-out-root R] [--maps M] [--write]``
 prints the sweep, writes it to ``<results>/wall_threshold.{csv,md}`` and a figure, and with
@@ -47,7 +47,7 @@ from ..registry import ensemble
 from ..registry import held_out_factory as registry_held_out
 from ..starts import load_eval_starts
 from .quality import LEVELS, test_snapshots
-from .walls import WALL_RULES, check_rule, predicted_walls
+from ..walls import WALL_RULES, check_rule, predicted_walls
 
 #: the thresholds tried (from 0.10: the building-scale predictor, trained with a committing loss,
 #: puts its best cut near 0.2, the edge of the first grid)
@@ -105,8 +105,10 @@ def manifests(weights: Path, held_out_root: Path | None) -> list[Path]:
     return out
 
 
-def write_threshold(paths: Sequence[Path], threshold: float, source: dict) -> None:
-    """Record ``wall_threshold`` (and where it came from) in each manifest."""
+def write_threshold(paths: Sequence[Path], threshold: float, source: dict,
+                    rule: str = "threshold") -> None:
+    """Record ``wall_threshold``, ``wall_rule`` (and where they came from) in each manifest."""
+    check_rule(rule)
     if not 0.0 < threshold < 1.0:
         raise ValueError(f"wall threshold {threshold}: expected a probability in (0, 1)")
     for p in paths:
@@ -114,6 +116,7 @@ def write_threshold(paths: Sequence[Path], threshold: float, source: dict) -> No
             raise FileNotFoundError(f"{p}: no manifest to record the wall threshold in")
         manifest = json.loads(p.read_text())
         manifest["wall_threshold"] = float(threshold)
+        manifest["wall_rule"] = rule
         manifest["wall_threshold_source"] = source
         p.write_text(json.dumps(manifest, indent=1))
 
@@ -195,14 +198,11 @@ def main(argv=None) -> int:
                          "or results/<weights name> for another ensemble)")
     ap.add_argument("--starts", type=int, default=3, help="starts per map")
     ap.add_argument("--rule", default="threshold", choices=WALL_RULES,
-                    help="how the mean becomes walls (mapexrl.prediction.walls; default "
-                         "threshold, the library's)")
+                    help="how the mean becomes walls (mapexrl.walls; default threshold, the "
+                         "plain cut); --write records it as wall_rule")
     ap.add_argument("--write", action="store_true",
                     help="record the choice in the manifests of the ensemble and its twins")
     args = ap.parse_args(argv)
-    if args.write and args.rule != "threshold":
-        raise SystemExit(f"--write with --rule {args.rule}: the library cuts the mean at the "
-                         "threshold only, so only --rule threshold is recorded in manifests")
     weights = Path(args.weights)
     if not (weights / "manifest.json").exists():
         raise SystemExit(f"{weights / 'manifest.json'}: no ensemble here")
@@ -230,7 +230,7 @@ def main(argv=None) -> int:
     command = "python -m mapexrl.prediction.calibrate " + " ".join(sys.argv[1:] if argv is None else argv)
     df.to_csv(results / f"wall_threshold{suffix}.csv", index=False)
     if args.rule != "threshold":
-        what += f", walls by the `{args.rule}` rule (`mapexrl.prediction.walls`)"
+        what += f", walls by the `{args.rule}` rule (`mapexrl.walls`)"
         title += f", {args.rule} rule"
     text = markdown(df, chosen, what, command)
     (results / f"wall_threshold{suffix}.md").write_text(text)
@@ -241,8 +241,9 @@ def main(argv=None) -> int:
     if args.write:
         paths = manifests(weights, root if args.maps == "train" or root.is_dir() else None)
         write_threshold(paths, chosen, {"command": command, "maps": args.maps,
-                                        "table": str(results / f"wall_threshold{suffix}.md")})
-        print(f"wall_threshold {chosen:.2f} written to {len(paths)} manifest(s): "
+                                        "table": str(results / f"wall_threshold{suffix}.md")},
+                        rule=args.rule)
+        print(f"wall_threshold {chosen:.2f} ({args.rule}) written to {len(paths)} manifest(s): "
               + ", ".join(str(p) for p in paths))
     return 0
 

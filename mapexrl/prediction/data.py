@@ -32,9 +32,10 @@ from ..planners import RULES, run_episode
 from ..predictors import ObservedOnlyPredictor, fixed_test_double
 from ..simulator import Simulator
 from ..progress import tqdm
+from ..walls import BLOCK, block_count, to_fine  # noqa: F401  (re-exported: the blocking lives in mapexrl.walls)
 
 DATA_VERSION = 1
-FACTOR = 2
+FACTOR = BLOCK   # the predictor's grid (mapexrl.walls)
 DEFAULT_CACHE = REPO_ROOT / "work" / "cache" / "predictor_data"
 
 
@@ -46,20 +47,6 @@ class DataConfig:
     coverages: tuple[float, ...] = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
     budget_steps: int = 500
     seed: int = 0
-
-
-def block_count(mask: np.ndarray, factor: int = FACTOR) -> np.ndarray:
-    """uint8 [ceil(H/f), ceil(W/f)]: True cells per f x f block (the border padded with False)."""
-    h, w = mask.shape
-    m = np.pad(mask, ((0, (-h) % factor), (0, (-w) % factor)))
-    H, W = m.shape[0] // factor, m.shape[1] // factor
-    return m.reshape(H, factor, W, factor).sum(axis=(1, 3)).astype(np.uint8)
-
-
-def to_fine(a: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """An array on the predictor's grid (last two axes) repeated to the simulator cells of a map
-    of ``shape``, the inverse of the 2 x 2 blocking (the border cropped back)."""
-    return np.repeat(np.repeat(a, FACTOR, -2), FACTOR, -1)[..., :shape[0], :shape[1]]
 
 
 def coarse_input(observed: np.ndarray) -> np.ndarray:

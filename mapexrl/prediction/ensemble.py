@@ -18,6 +18,7 @@ import torch
 from ..artifacts import PREDICTOR_WEIGHTS
 from ..predictors import Predictor, copy_known
 from ..sources import generated_map, maps_for
+from ..walls import WALL_RULES
 from .data import DEFAULT_CACHE, DataConfig, build_dataset, coarse_input, to_fine
 from .model import ModelConfig, load_network
 from .sets import PREDICTOR_GENERATED_SEEDS, MemberSet, ensemble_sets
@@ -41,13 +42,17 @@ def default_device() -> torch.device:
 
 #: the wall threshold a new ensemble of a profile records in its manifest (the probability at which
 #: its mean is binarised for the IoU), as chosen on validation maps by :mod:`.calibrate`
-#: (``results/predictor/wall_threshold.md``); 0.5 for a profile not listed
-WALL_THRESHOLDS = {"paper": 0.35}
+#: (``results/predictor/wall_threshold_ridge.md``, the rule of :data:`WALL_RULE_OF_PROFILE`);
+#: 0.5 for a profile not listed
+WALL_THRESHOLDS = {"paper": 0.15}
+#: the wall rule (:mod:`mapexrl.walls`) a new ensemble of a profile records; ``threshold`` for a
+#: profile not listed (until session 19 every ensemble cut its mean at 0.35 with ``threshold``)
+WALL_RULE_OF_PROFILE = {"paper": "ridge"}
 
 
 class EnsemblePredictor(Predictor):
-    """Mean and variance of the members' wall probabilities; ``wall_threshold`` from the manifest
-    (0.5 where it records none).
+    """Mean and variance of the members' wall probabilities; ``wall_threshold`` and ``wall_rule``
+    from the manifest (0.5 and ``threshold`` where it records none).
 
     Args:
         weights_dir: folder with ``manifest.json`` and the members' weights.
@@ -74,6 +79,10 @@ class EnsemblePredictor(Predictor):
         if not 0.0 < self.wall_threshold < 1.0:
             raise ValueError(f"{manifest_path}: wall_threshold {self.wall_threshold} is not a "
                              f"probability in (0, 1)")
+        self.wall_rule = str(self.manifest.get("wall_rule", "threshold"))
+        if self.wall_rule not in WALL_RULES:
+            raise ValueError(f"{manifest_path}: wall_rule {self.wall_rule!r} is not one of "
+                             f"{', '.join(WALL_RULES)}")
         self.device = torch.device(device) if device else default_device()
         if threads is not None:
             torch.set_num_threads(threads)
@@ -153,11 +162,12 @@ def train_ensemble(out_dir: str | Path = DEFAULT_WEIGHTS, profile: str = "paper"
                    train_cfg: TrainConfig | None = None, model_cfg: ModelConfig = ModelConfig(),
                    data_cfg: DataConfig | None = None, progress: bool = True,
                    generated_seeds=None, cache_dir: str | Path | None = None,
-                   wall_threshold: float | None = None, only=None) -> Path | None:
+                   wall_threshold: float | None = None, only=None,
+                   wall_rule: str | None = None) -> Path | None:
     """Build (or load from the cache) the training snapshots, train the members, write the
     manifest. Resumable: finished members are kept, a member in progress resumes from its
-    checkpoint. ``wall_threshold``: what the manifest records (default: the profile's,
-    :data:`WALL_THRESHOLDS`). ``only``: train just these member indices and write no manifest
+    checkpoint. ``wall_threshold`` / ``wall_rule``: what the manifest records (default: the
+    profile's, :data:`WALL_THRESHOLDS` / :data:`WALL_RULE_OF_PROFILE`). ``only``: train just these member indices and write no manifest
     (so that members can train in parallel processes; a last call without it finds them finished
     and writes the manifest). Returns the weights folder, or None when ``only`` was given."""
     out = Path(out_dir)
@@ -198,6 +208,8 @@ def train_ensemble(out_dir: str | Path = DEFAULT_WEIGHTS, profile: str = "paper"
                 "profile": profile, "seed": seed, "held_out_building": held_out_building,
                 "wall_threshold": (wall_threshold if wall_threshold is not None
                                    else WALL_THRESHOLDS.get(profile, 0.5)),
+                "wall_rule": (wall_rule if wall_rule is not None
+                              else WALL_RULE_OF_PROFILE.get(profile, "threshold")),
                 "kth": kth, "members": members,
                 "n_snapshots": int(sum(len(d.inputs) for d in data.values())),
                 "data_time_s": round(data_time, 1), "train_time_s": round(time.perf_counter() - t1, 1)}

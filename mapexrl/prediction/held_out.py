@@ -120,7 +120,8 @@ def train_held_out(main_weights: Path, out: Path, building: str, profile: str = 
     return train_ensemble(out, profile=profile, seed=manifest.get("seed", 0),
                           held_out_building=building, train_cfg=train_cfg,
                           model_cfg=network_from_config(manifest["model"]).cfg,
-                          wall_threshold=manifest.get("wall_threshold", 0.5))
+                          wall_threshold=manifest.get("wall_threshold", 0.5),
+                          wall_rule=manifest.get("wall_rule", "threshold"))
 
 
 def recipe_of(manifest: dict, profile: str = "paper") -> TrainConfig:

@@ -109,7 +109,7 @@ def evaluate_quality(maps_: Sequence[Map], snapshots: list[dict], predictors: di
         size = metric.cfg.dilation_cells
         for name, pred in predictors.items():
             mean, var = pred.predict(obs)
-            walls = mean >= pred.wall_threshold
+            walls = pred.walls(mean)
             wrong = walls != m.ground_truth
             wrong_tol = ((walls & ~metric.ground_truth_dilated)
                          | (m.ground_truth & ~dilate(walls, size)))

@@ -1,7 +1,7 @@
 """Rules that turn a predicted mean map into the binary wall map of the IoU (SPEC section 5).
 
-* ``threshold``: a cell is a wall where the mean is at least the threshold (what the library
-  does everywhere today, ``Predictor.wall_threshold``).
+* ``threshold``: a cell is a wall where the mean is at least the threshold
+  (``Predictor.wall_threshold``; the rule of every predictor whose manifest names none).
 * ``ridge``: the same cut, kept only on the *ridges* of the mean on the predictor's grid
   (``FACTOR`` x ``FACTOR`` blocks of map cells): a block is kept where, along the rows or along
   the columns, its mean is at least that of both neighbours and above one of them (non-maximum
@@ -15,6 +15,11 @@ ridge covers the same true wall within the tolerance at a fraction of that cost,
 pays. On the building-held-out validation (``python -m mapexrl.prediction.calibrate --rule
 ridge``) it is worth several hundredths of IoU at low coverage; see ``docs/predictor.md``.
 
+A predictor carries its rule as ``Predictor.wall_rule`` beside its threshold (an ensemble reads
+both from its manifest, written by the calibration); the IoU metric, the quality tables, the
+diagnostics and the planning-value benchmark all binarise through :func:`predicted_walls`. The
+imagined building of the lookahead planner keeps the plain cut of its own threshold.
+
 :func:`predicted_walls` is the one entry point; :func:`ridge_blocks_reference` is the slow
 reference the tests hold the vectorised form to.
 """
@@ -22,7 +27,24 @@ from __future__ import annotations
 
 import numpy as np
 
-from .data import FACTOR, block_count, to_fine
+#: the predictor's grid: blocks of BLOCK x BLOCK map cells (0.2 m at the maps' 0.1 m;
+#: ``mapexrl.prediction.data.FACTOR`` is this value)
+BLOCK = 2
+FACTOR = BLOCK
+
+
+def block_count(mask: np.ndarray, factor: int = FACTOR) -> np.ndarray:
+    """uint8 [ceil(H/f), ceil(W/f)]: True cells per f x f block (the border padded with False)."""
+    h, w = mask.shape
+    m = np.pad(mask, ((0, (-h) % factor), (0, (-w) % factor)))
+    H, W = m.shape[0] // factor, m.shape[1] // factor
+    return m.reshape(H, factor, W, factor).sum(axis=(1, 3)).astype(np.uint8)
+
+
+def to_fine(a: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """An array on the predictor's grid (last two axes) repeated to the simulator cells of a map
+    of ``shape``, the inverse of the 2 x 2 blocking (the border cropped back)."""
+    return np.repeat(np.repeat(a, FACTOR, -2), FACTOR, -1)[..., :shape[0], :shape[1]]
 
 #: the rules :func:`predicted_walls` knows
 WALL_RULES = ("threshold", "ridge")
