@@ -63,6 +63,20 @@ def test_tiny_sac_trains_saves_and_loads(small_map, tmp_path):
         obs, _, term, _, _ = env.step(x)
         if term:
             break
+    # the file holds the actor only; a full policy file (the older export) strips to the same
+    saved = torch.load(path, weights_only=False)
+    assert saved["parts"] == "actor" and all(k.startswith("actor.") for k in saved["state_dict"])
+    old = tmp_path / "old_policy.pt"
+    full.policy.save(str(old))
+    size = old.stat().st_size
+    assert checkpoints.load_policy(old, "sac").predict(obs, deterministic=True)[0].tolist() == \
+        b.predict(obs, deterministic=True)[0].tolist()
+    checkpoints.strip_to_actor(old)
+    assert old.stat().st_size < 0.5 * size
+    assert torch.load(old, weights_only=False)["state_dict"].keys() == saved["state_dict"].keys()
+    c = checkpoints.load_policy(old, "sac")
+    for name, v in b.actor.state_dict().items():
+        assert torch.equal(v, c.actor.state_dict()[name])
     # as a planner in the simulator
     planner = agents.SACFrontierPlanner(path)
     sim = Simulator(small_map, ObservedOnlyPredictor())

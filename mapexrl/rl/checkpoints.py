@@ -2,7 +2,8 @@
 
 A checkpoint folder holds ``model.zip`` (+ ``replay_buffer.pkl`` for SAC) and ``step.json``
 (environment steps, wall and CPU time so far). The exported policy (``policy.pt``) is SB3's
-policy format without the optimizer state: what evaluation needs, a third of the model's size.
+policy format without the optimizer state; for SAC it holds the actor only (``"parts": "actor"``:
+what evaluation needs, a ninth of the model's size), for PPO the whole policy.
 """
 from __future__ import annotations
 
@@ -77,8 +78,29 @@ def export_policy(model, path: str | Path) -> Path:
         model = algo.load(model, device="cpu")
     path = Path(path)
     tmp = path.with_suffix(".tmp")
-    model.policy.save(str(tmp))
+    policy = model.policy
+    if hasattr(policy, "actor") and hasattr(policy, "critic_target"):  # SAC: the actor only
+        torch.save({"state_dict": actor_state(policy), "data": policy._get_constructor_parameters(),
+                    "parts": "actor"}, tmp)
+    else:
+        policy.save(str(tmp))
     os.replace(tmp, path)
+    return path
+
+
+def actor_state(policy) -> dict:
+    """The actor's part of an SAC policy's state dict (what choosing an action reads: its own
+    feature extractor, as ``share_features_extractor=False`` gives it, and its heads)."""
+    return {k: v for k, v in policy.state_dict().items() if k.startswith("actor.")}
+
+
+def strip_to_actor(path: str | Path) -> Path:
+    """Rewrite an exported SAC policy file in place without its critics (a third of its size);
+    the actions it chooses are unchanged. A file already stripped is left as it is."""
+    path = Path(path)
+    saved = torch.load(path, map_location="cpu", weights_only=False, pickle_module=_PICKLE)
+    if saved.get("parts") != "actor":
+        export_policy(types.SimpleNamespace(policy=load_policy(path, "sac")), path)
     return path
 
 
@@ -109,7 +131,13 @@ def load_policy(path: str | Path, kind: str):
     try:
         saved = torch.load(path, map_location="cpu", weights_only=False, pickle_module=_PICKLE)
         policy = cls(**saved["data"])
-        policy.load_state_dict(saved["state_dict"])
+        if saved.get("parts") == "actor":  # exported without the critics (export_policy)
+            missing, unexpected = policy.load_state_dict(saved["state_dict"], strict=False)
+            if unexpected or any(k.startswith("actor.") for k in missing):
+                raise KeyError(f"actor weights missing {[k for k in missing if k.startswith('actor.')]}"
+                               f" or unexpected {unexpected}")
+        else:
+            policy.load_state_dict(saved["state_dict"])
     except Exception as err:  # a truncated download, a full model.zip, another algorithm
         raise ValueError(f"{path}: not a trained {kind.upper()} policy ({type(err).__name__}: "
                          f"{err}). A full SB3 model.zip becomes one with "
