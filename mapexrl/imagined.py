@@ -108,7 +108,7 @@ def imagined_walls(sim: Simulator, decision, kind: str) -> np.ndarray:
         return sim.map.ground_truth
     walls = sim.observed == OCCUPIED
     if kind in ("predicted", "confident"):
-        threshold = sim.predictor.wall_threshold if kind == "predicted" else CONFIDENT_WALL
+        threshold = sim.predictor.plain_cut if kind == "predicted" else CONFIDENT_WALL
         walls = walls | ((sim.observed == UNKNOWN) & (decision.mean >= threshold))
     elif kind != "optimistic":
         raise ValueError(f"imagined map must be one of {KINDS}, got {kind!r}")

@@ -63,10 +63,10 @@ from .tables import mean_ci
 
 def error_weights(sim: Simulator, decision) -> np.ndarray:
     """float64 [H, W]: for each unknown cell, the probability that the current prediction is
-    wrong there (``1 - mean`` where the mean reaches the wall threshold, else ``mean``); 0 on
+    wrong there (``1 - mean`` where the mean reaches the plain cut, ``Predictor.plain_cut``, else ``mean``); 0 on
     known cells."""
     mean = decision.mean.astype(np.float64)
-    w = np.where(mean >= sim.predictor.wall_threshold, 1.0 - mean, mean)
+    w = np.where(mean >= sim.predictor.plain_cut, 1.0 - mean, mean)
     w[sim.observed != UNKNOWN] = 0.0
     return w
 

@@ -34,6 +34,9 @@ class Predictor(ABC):
     #: ... under this rule of :mod:`mapexrl.walls` (``threshold``: the plain cut; ``ridge``: the
     #: cut kept on the ridges of the mean)
     wall_rule: str = "threshold"
+    #: the threshold of a plain cut for the uses that need solid walls (the lookahead's imagined
+    #: building and its error weights); None: ``wall_threshold`` (see :attr:`plain_cut`)
+    plain_wall_threshold: float | None = None
 
     @abstractmethod
     def predict(self, observed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -46,6 +49,13 @@ class Predictor(ABC):
         """bool [H, W]: the walls of the binary predicted map of ``mean`` (this predictor's
         threshold and rule; known cells are the metric's to take from the observed map)."""
         return predicted_walls(mean, self.wall_threshold, self.wall_rule)
+
+    @property
+    def plain_cut(self) -> float:
+        """mean >= this is a solid wall where a use needs the plain cut rather than the metric's
+        rule: ``plain_wall_threshold`` where set (an ensemble whose rule thins the walls keeps
+        the plain cut it was calibrated with before), else ``wall_threshold``."""
+        return self.wall_threshold if self.plain_wall_threshold is None else self.plain_wall_threshold
 
 
 class ObservedOnlyPredictor(Predictor):

@@ -39,7 +39,7 @@ def test_imagined_maps_keep_what_was_observed(small_map):
     predicted = la.imagined_walls(sim, d, "predicted")
     unknown = sim.observed == UNKNOWN
     np.testing.assert_array_equal(predicted[~unknown], optimistic[~unknown])
-    np.testing.assert_array_equal(predicted[unknown], d.mean[unknown] >= sim.predictor.wall_threshold)
+    np.testing.assert_array_equal(predicted[unknown], d.mean[unknown] >= sim.predictor.plain_cut)
     assert predicted[unknown].any() and not predicted[unknown].all()
     confident = la.imagined_walls(sim, d, "confident")
     np.testing.assert_array_equal(confident[~unknown], optimistic[~unknown])
@@ -117,7 +117,7 @@ def test_error_weighted_lookahead(sim):
     plain = la.lookahead_scores(isim, d, ks, 1)[:, 0]
     assert np.array_equal(la.weighted_lookahead_scores(isim, d, ks, ones), plain)
     w = la.error_weights(sim, d)
-    t = sim.predictor.wall_threshold
+    t = sim.predictor.plain_cut
     unknown = sim.observed == UNKNOWN
     assert np.all(w[~unknown] == 0) and np.all((w >= 0) & (w <= max(t, 1 - t) + 1e-6))
     wall = unknown & (d.mean >= t)

@@ -108,6 +108,8 @@ def test_ensemble_reads_the_rule_and_the_metric_applies_it(tmp_path, small_map):
     calibrate.write_threshold([folder / "manifest.json"], 0.2, {"command": "test"}, rule="ridge")
     ens = EnsemblePredictor(folder, device="cpu")
     assert (ens.wall_threshold, ens.wall_rule) == (0.2, "ridge")
+    # no plain cut was ever recorded: the solid-wall uses fall back to the threshold
+    assert ens.plain_wall_threshold is None and ens.plain_cut == 0.2
     sim = Simulator(small_map, ens)
     assert (sim.metric.threshold, sim.metric.rule) == (0.2, "ridge")
     mean = np.random.default_rng(0).random(small_map.shape).astype(np.float32)
@@ -118,6 +120,51 @@ def test_ensemble_reads_the_rule_and_the_metric_applies_it(tmp_path, small_map):
         EnsemblePredictor(folder, device="cpu")
     with pytest.raises(ValueError, match="unknown wall rule"):
         calibrate.write_threshold([folder / "manifest.json"], 0.2, {}, rule="thin")
+
+
+def test_a_ridge_ensemble_keeps_its_plain_cut_for_solid_walls(tmp_path, small_map):
+    """Replacing a plain cut by the ridge keeps the old threshold as plain_wall_threshold: the
+    metric thins, the lookahead's imagined building and error weights keep the solid cut."""
+    import json
+    from dataclasses import replace
+    from mapexrl import imagined
+    from mapexrl.config import Config
+    from mapexrl.grid import OCCUPIED, UNKNOWN
+    from mapexrl.maps import sample_starts
+    from mapexrl.prediction.ensemble import EnsemblePredictor
+    from mapexrl.simulator import Simulator
+    folder = tmp_path / "w"
+    folder.mkdir()
+    path = folder / "manifest.json"
+    path.write_text(json.dumps({"model": {}, "members": []}))
+    calibrate.write_threshold([path], 0.35, {"command": "plain"})
+    assert json.loads(path.read_text())["plain_wall_threshold"] == 0.35
+    calibrate.write_threshold([path], 0.15, {"command": "ridge"}, rule="ridge")
+    calibrate.write_threshold([path], 0.1, {"command": "ridge again"}, rule="ridge")
+    m = json.loads(path.read_text())
+    assert (m["wall_threshold"], m["wall_rule"], m["plain_wall_threshold"]) == (0.1, "ridge", 0.35)
+
+    class Faint(EnsemblePredictor):   # the manifest's cuts with a fixed blurred mean
+        def predict(self, observed):
+            mean = np.full(observed.shape, 0.2, np.float32)
+            mean[::7] = 0.6
+            var = np.zeros_like(mean)
+            known = observed != UNKNOWN
+            mean[known] = observed[known] == OCCUPIED
+            return mean, var
+    ens = Faint(folder, device="cpu")
+    assert (ens.plain_cut, ens.wall_threshold) == (0.35, 0.1)
+    cfg = Config()   # no IoU stop: the faint walls may score high
+    sim = Simulator(small_map, ens, replace(cfg, episode=replace(cfg.episode, iou_stop=2.0)))
+    sim.reset(tuple(sample_starts(small_map, 3, seed=4)[0]))
+    d = sim.decide()
+    walls = imagined.imagined_walls(sim, d, "predicted")
+    unknown = sim.observed == UNKNOWN
+    assert np.array_equal(walls[unknown], d.mean[unknown] >= 0.35)   # not the metric's 0.1
+    assert walls[unknown].any() and not walls[unknown].all()
+    path.write_text(json.dumps({**m, "plain_wall_threshold": 2.0}))
+    with pytest.raises(ValueError, match="manifest.json: plain_wall_threshold 2.0"):
+        EnsemblePredictor(folder, device="cpu")
 
 
 def test_metric_cuts_a_probability_map_by_its_rule(small_map):

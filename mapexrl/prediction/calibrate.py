@@ -107,7 +107,9 @@ def manifests(weights: Path, held_out_root: Path | None) -> list[Path]:
 
 def write_threshold(paths: Sequence[Path], threshold: float, source: dict,
                     rule: str = "threshold") -> None:
-    """Record ``wall_threshold``, ``wall_rule`` (and where they came from) in each manifest."""
+    """Record ``wall_threshold``, ``wall_rule`` (and where they came from) in each manifest;
+    ``plain_wall_threshold`` is the threshold of the plain rule (this one, or the one the
+    manifest had when a thinning rule replaces it)."""
     check_rule(rule)
     if not 0.0 < threshold < 1.0:
         raise ValueError(f"wall threshold {threshold}: expected a probability in (0, 1)")
@@ -115,6 +117,12 @@ def write_threshold(paths: Sequence[Path], threshold: float, source: dict,
         if not p.exists():
             raise FileNotFoundError(f"{p}: no manifest to record the wall threshold in")
         manifest = json.loads(p.read_text())
+        if rule == "threshold":
+            manifest["plain_wall_threshold"] = float(threshold)
+        elif manifest.get("wall_rule", "threshold") == "threshold" and "wall_threshold" in manifest:
+            # a rule that thins the walls: the plain cut stays for the uses that need solid
+            # walls (Predictor.plain_cut)
+            manifest["plain_wall_threshold"] = float(manifest["wall_threshold"])
         manifest["wall_threshold"] = float(threshold)
         manifest["wall_rule"] = rule
         manifest["wall_threshold_source"] = source

@@ -48,6 +48,9 @@ WALL_THRESHOLDS = {"paper": 0.15}
 #: the wall rule (:mod:`mapexrl.walls`) a new ensemble of a profile records; ``threshold`` for a
 #: profile not listed (until session 19 every ensemble cut its mean at 0.35 with ``threshold``)
 WALL_RULE_OF_PROFILE = {"paper": "ridge"}
+#: the plain cut a new ensemble of a profile records as ``plain_wall_threshold`` for the uses that
+#: need solid walls (``Predictor.plain_cut``; ``results/predictor/wall_threshold.md``)
+PLAIN_WALL_THRESHOLDS = {"paper": 0.35}
 
 
 class EnsemblePredictor(Predictor):
@@ -83,6 +86,12 @@ class EnsemblePredictor(Predictor):
         if self.wall_rule not in WALL_RULES:
             raise ValueError(f"{manifest_path}: wall_rule {self.wall_rule!r} is not one of "
                              f"{', '.join(WALL_RULES)}")
+        plain = self.manifest.get("plain_wall_threshold")
+        if plain is not None:
+            self.plain_wall_threshold = float(plain)
+            if not 0.0 < self.plain_wall_threshold < 1.0:
+                raise ValueError(f"{manifest_path}: plain_wall_threshold {plain} is not a "
+                                 f"probability in (0, 1)")
         self.device = torch.device(device) if device else default_device()
         if threads is not None:
             torch.set_num_threads(threads)
@@ -163,11 +172,13 @@ def train_ensemble(out_dir: str | Path = DEFAULT_WEIGHTS, profile: str = "paper"
                    data_cfg: DataConfig | None = None, progress: bool = True,
                    generated_seeds=None, cache_dir: str | Path | None = None,
                    wall_threshold: float | None = None, only=None,
-                   wall_rule: str | None = None) -> Path | None:
+                   wall_rule: str | None = None,
+                   plain_wall_threshold: float | None = None) -> Path | None:
     """Build (or load from the cache) the training snapshots, train the members, write the
     manifest. Resumable: finished members are kept, a member in progress resumes from its
-    checkpoint. ``wall_threshold`` / ``wall_rule``: what the manifest records (default: the
-    profile's, :data:`WALL_THRESHOLDS` / :data:`WALL_RULE_OF_PROFILE`). ``only``: train just these member indices and write no manifest
+    checkpoint. ``wall_threshold`` / ``wall_rule`` / ``plain_wall_threshold``: what the manifest records
+    (default: the profile's, :data:`WALL_THRESHOLDS` / :data:`WALL_RULE_OF_PROFILE` /
+    :data:`PLAIN_WALL_THRESHOLDS`). ``only``: train just these member indices and write no manifest
     (so that members can train in parallel processes; a last call without it finds them finished
     and writes the manifest). Returns the weights folder, or None when ``only`` was given."""
     out = Path(out_dir)
@@ -210,6 +221,8 @@ def train_ensemble(out_dir: str | Path = DEFAULT_WEIGHTS, profile: str = "paper"
                                    else WALL_THRESHOLDS.get(profile, 0.5)),
                 "wall_rule": (wall_rule if wall_rule is not None
                               else WALL_RULE_OF_PROFILE.get(profile, "threshold")),
+                "plain_wall_threshold": (plain_wall_threshold if plain_wall_threshold is not None
+                                         else PLAIN_WALL_THRESHOLDS.get(profile)),
                 "kth": kth, "members": members,
                 "n_snapshots": int(sum(len(d.inputs) for d in data.values())),
                 "data_time_s": round(data_time, 1), "train_time_s": round(time.perf_counter() - t1, 1)}

@@ -121,7 +121,8 @@ def train_held_out(main_weights: Path, out: Path, building: str, profile: str = 
                           held_out_building=building, train_cfg=train_cfg,
                           model_cfg=network_from_config(manifest["model"]).cfg,
                           wall_threshold=manifest.get("wall_threshold", 0.5),
-                          wall_rule=manifest.get("wall_rule", "threshold"))
+                          wall_rule=manifest.get("wall_rule", "threshold"),
+                          plain_wall_threshold=manifest.get("plain_wall_threshold"))
 
 
 def recipe_of(manifest: dict, profile: str = "paper") -> TrainConfig:
