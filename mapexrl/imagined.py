@@ -6,7 +6,8 @@ planning-value benchmark and MapExRL+'s lookahead features (:mod:`mapexrl.rl.plu
 Imagined maps (``kind``):
 
 - ``predicted``: observed walls plus the unknown cells whose ensemble mean is at least the
-  predictor's wall threshold (the prediction plans);
+  predictor's plain cut (``Predictor.plain_cut``: solid walls, whatever rule the metric
+  thins its walls with; the prediction plans);
 - ``optimistic``: observed walls only, the unknown taken as free (no prediction);
 - ``truth``: the real walls (an upper bound; not available to a robot);
 - ``confident``: observed walls plus the unknown cells with mean >= :data:`CONFIDENT_WALL`.
@@ -30,7 +31,7 @@ PROBE_KINDS = KINDS[:3]
 #: ``optimistic`` scores (the expected cells per step when either world is as likely)
 PLANNER_KINDS = KINDS + ("blend",)
 #: ``confident``: only the unknown cells with ensemble mean >= this become imagined walls (the
-#: predictor's wall threshold is 0.35; a stricter one keeps the prediction's blurry guesses out)
+#: committed ensemble's plain cut is 0.35; a stricter one keeps the prediction's blurry guesses out)
 CONFIDENT_WALL = 0.6
 #: the imagined maps a robot can build (the planning-value benchmark scores these)
 LOOKAHEAD_SCORED = ("predicted", "optimistic")

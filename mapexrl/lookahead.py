@@ -5,7 +5,7 @@ The rollout learner (:mod:`mapexrl.rl.plus_rollout`) measured, on the training m
 value ``G(s, k)`` of "drive to frontier k, then follow the best-utility rule to the end". This
 module asks whether a robot could estimate such values itself, at decision time, by imagining
 the unseen building: it builds a map whose walls are the observed walls plus the unknown cells
-that the ensemble predicts as walls (mean >= the predictor's wall threshold), drives there to
+that the ensemble predicts as walls (mean >= the predictor's plain cut), drives there to
 frontier ``k`` and then ``horizon - 1`` more rule decisions, and scores ``k`` by the cells the
 imagined LiDAR revealed per step driven. Three imagined maps:
 

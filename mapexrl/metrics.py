@@ -1,6 +1,8 @@
 """The paper's predicted-map IoU (SPEC section 5) and coverage.
 
-P = predicted binary occupied map (mean >= the predictor's wall threshold, 0.5 by default), G = ground-truth walls, O = observed map.
+P = predicted binary occupied map (the predictor's walls, :func:`mapexrl.walls.predicted_walls`:
+mean >= its wall threshold, 0.5 by default, thinned to the ridges of the mean under the ``ridge``
+rule), G = ground-truth walls, O = observed map.
 P_m = P where O is unknown, O's occupancy elsewhere. P_c = P_m without the predicted walls
 outside the building (outside = valid_space == 0 and not a wall of G). P_d, G_d = 5x5 square
 binary dilations (50 cm) of P_m and G (cells beyond the image border count as empty).

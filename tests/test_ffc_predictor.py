@@ -201,8 +201,12 @@ def test_held_out_training_follows_the_main_recipe(tmp_path):
     main = tmp_path / "main"
     pretrain_trunk(main / "trunk", PROFILES["quick"], SMALL, progress=False)
     finetune_ensemble(maps_, main, main / "trunk", "quick", members=MEMBERS[:1], progress=False)
+    m = json.loads((main / "manifest.json").read_text())
+    cuts = {"wall_threshold": 0.1, "wall_rule": "ridge", "plain_wall_threshold": 0.25}
+    (main / "manifest.json").write_text(json.dumps({**m, **cuts}))
     out = train_held_out(main, tmp_path / "held" / "50052748", "50052748", "quick", maps_)
     manifest = json.loads((out / "manifest.json").read_text())
+    assert {k: manifest[k] for k in cuts} == cuts   # the main's wall cut, not 0.5
     assert manifest["held_out_building"] == "50052748" and len(manifest["members"]) == 1
     assert manifest["members"][0]["kth_maps"] == ["50015847"]
 

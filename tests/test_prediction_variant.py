@@ -50,7 +50,15 @@ def test_held_out_twins_record_the_main_ensembles_wall_threshold(tmp_path, monke
     (main / "manifest.json").write_text(json.dumps({**manifest, "wall_threshold": 0.3}))
     held_out.train_held_out(main, tmp_path / "twin", "50052748")
     assert seen["wall_threshold"] == 0.3 and seen["held_out_building"] == "50052748"
+    assert (seen["wall_rule"], seen["plain_wall_threshold"]) == ("ridge", 0.35)
+    # an older main with the plain cut only: its twins cut plainly at its threshold
+    old = {k: v for k, v in manifest.items() if k not in ("wall_rule", "plain_wall_threshold")}
+    (main / "manifest.json").write_text(json.dumps({**old, "wall_threshold": 0.3}))
+    held_out.train_held_out(main, tmp_path / "twin", "50052748")
+    assert (seen["wall_threshold"], seen["wall_rule"], seen["plain_wall_threshold"]) == \
+        (0.3, "threshold", 0.3)
     monkeypatch.setattr(variant, "train_ensemble", fake_train_ensemble)
     variant.train_variant(tmp_path / "v", TrainConfig())
-    assert seen["wall_threshold"] == 0.5
+    assert (seen["wall_threshold"], seen["wall_rule"], seen["plain_wall_threshold"]) == \
+        (0.5, "threshold", 0.5)
     assert ens.WALL_THRESHOLDS["paper"] == manifest["wall_threshold"]

@@ -105,11 +105,20 @@ def test_ensemble_reads_the_rule_and_the_metric_applies_it(tmp_path, small_map):
     manifest = {"model": {}, "members": []}             # no member is needed to read the cut
     (folder / "manifest.json").write_text(json.dumps(manifest))
     assert EnsemblePredictor(folder, device="cpu").wall_rule == "threshold"   # none recorded
+    # the ridge needs a plain cut to keep for the solid-wall uses
+    with pytest.raises(ValueError, match="manifest.json: no plain cut recorded"):
+        calibrate.write_threshold([folder / "manifest.json"], 0.2, {}, rule="ridge")
+    manifest["plain_wall_threshold"] = 0.2
+    (folder / "manifest.json").write_text(json.dumps(manifest))
     calibrate.write_threshold([folder / "manifest.json"], 0.2, {"command": "test"}, rule="ridge")
     ens = EnsemblePredictor(folder, device="cpu")
     assert (ens.wall_threshold, ens.wall_rule) == (0.2, "ridge")
-    # no plain cut was ever recorded: the solid-wall uses fall back to the threshold
-    assert ens.plain_wall_threshold is None and ens.plain_cut == 0.2
+    assert ens.plain_cut == 0.2
+    bare = {"model": {}, "members": [], "wall_threshold": 0.3, "wall_rule": "ridge"}
+    (folder / "manifest.json").write_text(json.dumps(bare))
+    # none recorded: the solid-wall uses fall back to the threshold
+    assert EnsemblePredictor(folder, device="cpu").plain_cut == 0.3
+    (folder / "manifest.json").write_text(json.dumps(manifest))
     sim = Simulator(small_map, ens)
     assert (sim.metric.threshold, sim.metric.rule) == (0.2, "ridge")
     mean = np.random.default_rng(0).random(small_map.shape).astype(np.float32)
@@ -143,6 +152,11 @@ def test_a_ridge_ensemble_keeps_its_plain_cut_for_solid_walls(tmp_path, small_ma
     calibrate.write_threshold([path], 0.1, {"command": "ridge again"}, rule="ridge")
     m = json.loads(path.read_text())
     assert (m["wall_threshold"], m["wall_rule"], m["plain_wall_threshold"]) == (0.1, "ridge", 0.35)
+    # a twin fine-tuned afresh (no cut of its own) takes the main's plain cut
+    twin = tmp_path / "twin.json"
+    twin.write_text(json.dumps({"model": {}, "members": []}))
+    calibrate.write_threshold([path, twin], 0.1, {}, rule="ridge")
+    assert json.loads(twin.read_text())["plain_wall_threshold"] == 0.35
 
     class Faint(EnsemblePredictor):   # the manifest's cuts with a fixed blurred mean
         def predict(self, observed):

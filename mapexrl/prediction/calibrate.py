@@ -113,20 +113,34 @@ def write_threshold(paths: Sequence[Path], threshold: float, source: dict,
     check_rule(rule)
     if not 0.0 < threshold < 1.0:
         raise ValueError(f"wall threshold {threshold}: expected a probability in (0, 1)")
-    for p in paths:
-        if not p.exists():
-            raise FileNotFoundError(f"{p}: no manifest to record the wall threshold in")
-        manifest = json.loads(p.read_text())
-        if rule == "threshold":
-            manifest["plain_wall_threshold"] = float(threshold)
-        elif manifest.get("wall_rule", "threshold") == "threshold" and "wall_threshold" in manifest:
-            # a rule that thins the walls: the plain cut stays for the uses that need solid
-            # walls (Predictor.plain_cut)
-            manifest["plain_wall_threshold"] = float(manifest["wall_threshold"])
+    missing = [p for p in paths if not p.exists()]
+    if missing:
+        raise FileNotFoundError(f"{missing[0]}: no manifest to record the wall threshold in")
+    manifests = [json.loads(p.read_text()) for p in paths]
+    if rule != "threshold":
+        # a rule that thins the walls: the plain cut stays for the uses that need solid walls
+        # (Predictor.plain_cut): each manifest's own, else the main's (the first path)
+        plains = [plain_cut_of(m) for m in manifests]
+        if plains[0] is None:
+            raise ValueError(f"{paths[0]}: no plain cut recorded to keep beside the {rule!r} rule; "
+                             f"calibrate the plain rule first (--rule threshold --write)")
+    for i, (p, manifest) in enumerate(zip(paths, manifests)):
+        manifest["plain_wall_threshold"] = (float(threshold) if rule == "threshold"
+                                            else plains[i] if plains[i] is not None else plains[0])
         manifest["wall_threshold"] = float(threshold)
         manifest["wall_rule"] = rule
         manifest["wall_threshold_source"] = source
         p.write_text(json.dumps(manifest, indent=1))
+
+
+def plain_cut_of(manifest: dict) -> float | None:
+    """The plain cut a manifest records: ``plain_wall_threshold``, else its ``wall_threshold``
+    when its rule is the plain one; None when it has neither."""
+    if "plain_wall_threshold" in manifest:
+        return float(manifest["plain_wall_threshold"])
+    if manifest.get("wall_rule", "threshold") == "threshold" and "wall_threshold" in manifest:
+        return float(manifest["wall_threshold"])
+    return None
 
 
 def held_out_factory(root: Path) -> Callable[[Map], Predictor]:

@@ -107,12 +107,15 @@ def train_held_out(main_weights: Path, out: Path, building: str, profile: str = 
     ``maps_``: the training maps (default: the KTH training split); ``threads``: torch threads
     (default: the recipe's)."""
     manifest = json.loads((Path(main_weights) / "manifest.json").read_text())
+    cuts = wall_cuts(manifest)
     if manifest.get("arch") == "ffc_unet":
         trunk = Path(main_weights) / "trunk"
         done = finetune_ensemble(maps_ if maps_ is not None else maps_for("train").maps, out,
                                  trunk, profile, building, MEMBERS[:1], progress=False)
         if done is None:
             raise RuntimeError(f"{out}: fine-tuning stopped early; rerun to continue")
+        twin = json.loads((Path(done) / "manifest.json").read_text())
+        (Path(done) / "manifest.json").write_text(json.dumps({**twin, **cuts}, indent=1))
         return done
     train_cfg = recipe_of(manifest, profile)
     if threads is not None:
@@ -120,9 +123,16 @@ def train_held_out(main_weights: Path, out: Path, building: str, profile: str = 
     return train_ensemble(out, profile=profile, seed=manifest.get("seed", 0),
                           held_out_building=building, train_cfg=train_cfg,
                           model_cfg=network_from_config(manifest["model"]).cfg,
-                          wall_threshold=manifest.get("wall_threshold", 0.5),
-                          wall_rule=manifest.get("wall_rule", "threshold"),
-                          plain_wall_threshold=manifest.get("plain_wall_threshold"))
+                          **cuts)
+
+
+def wall_cuts(manifest: dict) -> dict:
+    """The wall cut a twin takes from its main ensemble's manifest: ``wall_threshold``,
+    ``wall_rule`` and ``plain_wall_threshold`` (where none is recorded, the threshold: what
+    ``Predictor.plain_cut`` reads for the main)."""
+    threshold = float(manifest.get("wall_threshold", 0.5))
+    return {"wall_threshold": threshold, "wall_rule": str(manifest.get("wall_rule", "threshold")),
+            "plain_wall_threshold": float(manifest.get("plain_wall_threshold", threshold))}
 
 
 def recipe_of(manifest: dict, profile: str = "paper") -> TrainConfig:

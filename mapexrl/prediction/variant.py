@@ -39,7 +39,8 @@ def train_variant(out: str | Path, cfg: TrainConfig, members=None, n_members: in
     none) into ``out``; returns the folder once the manifest is written, else None."""
     # a variant is a new recipe: uncalibrated (0.5) until mapexrl.prediction.calibrate says
     return train_ensemble(out, train_cfg=cfg, n_members=n_members, progress=progress,
-                          wall_threshold=0.5, only=members)
+                          wall_threshold=0.5, wall_rule="threshold", plain_wall_threshold=0.5,
+                          only=members)
 
 
 def main(argv=None) -> int:

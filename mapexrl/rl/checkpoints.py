@@ -3,7 +3,8 @@
 A checkpoint folder holds ``model.zip`` (+ ``replay_buffer.pkl`` for SAC) and ``step.json``
 (environment steps, wall and CPU time so far). The exported policy (``policy.pt``) is SB3's
 policy format without the optimizer state; for SAC it holds the actor only (``"parts": "actor"``:
-what evaluation needs, a ninth of the model's size), for PPO the whole policy.
+what evaluation needs: 1.94 of the full policy's 6.83 MB for the committed ones), for PPO the
+whole policy. Loaded, an actor-only policy has untrained critics: read no Q value from it.
 """
 from __future__ import annotations
 
@@ -68,8 +69,10 @@ class CheckpointCallback(BaseCallback):
 
 def export_policy(model, path: str | Path) -> Path:
     """Write the policy of a trained SB3 model (or of its ``model.zip``) without the optimizer
-    state and the training data. It is the plain SB3 policy format (``SACPolicy.load`` /
-    ``ActorCriticPolicy.load``)."""
+    state and the training data, in SB3's policy file layout (``{"state_dict", "data"}``): for
+    SAC the actor's weights only, marked ``"parts": "actor"`` (SB3's strict ``SACPolicy.load``
+    refuses it: read it with :func:`load_policy`), for PPO the whole policy
+    (``ActorCriticPolicy.load`` reads it)."""
     if isinstance(model, (str, Path)):
         from stable_baselines3 import PPO, SAC
         from stable_baselines3.common.save_util import load_from_zip_file
@@ -95,7 +98,7 @@ def actor_state(policy) -> dict:
 
 
 def strip_to_actor(path: str | Path) -> Path:
-    """Rewrite an exported SAC policy file in place without its critics (a third of its size);
+    """Rewrite an exported SAC policy file in place without its critics (under a third of its size);
     the actions it chooses are unchanged. A file already stripped is left as it is."""
     path = Path(path)
     saved = torch.load(path, map_location="cpu", weights_only=False, pickle_module=_PICKLE)

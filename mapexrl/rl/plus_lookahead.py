@@ -10,7 +10,7 @@ learn when to trust them (and, for MapExRL+, when the predicted walls help):
 | feature | what |
 |---|---|
 | ``lookahead_optimistic`` | the slot's score on the optimistic imagined map (unknown = free), ÷ the best valid slot's |
-| ``lookahead_predicted`` | the same on the predicted imagined map (walls where the ensemble mean >= its wall threshold); 0 for No-Pred+ |
+| ``lookahead_predicted`` | the same on the predicted imagined map (walls where the ensemble mean >= its plain cut, ``Predictor.plain_cut``); 0 for No-Pred+ |
 
 The scores are :func:`mapexrl.imagined.lookahead_scores` at horizon 1 (drive there, then stop),
 divided by the decision's best, so that they lie in [0, 1] like the utility feature. They follow
