@@ -13,6 +13,7 @@ from mapexrl.grid import OCCUPIED, UNKNOWN
 from mapexrl.lidar import Lidar
 from mapexrl.maps import sample_starts
 from mapexrl.metrics import IoUMetric
+from mapexrl.walls import predicted_walls
 from mapexrl.planners import NearestFrontier
 from mapexrl.predictors import FixedPredictor, ObservedOnlyPredictor, fixed_test_double
 from mapexrl.simulator import Simulator
@@ -42,6 +43,16 @@ def test_wrong_cells_are_the_metrics_fp_and_fn(small_map, rng):
         assert (fp, fn) == (res.fp, res.fn)
     oracle = small_map.ground_truth.astype(np.float32)
     assert not pv.wrong_cells(oracle, d.observed, metric).any()
+    # under the ridge rule too: the metric's FP + FN, from the reference on the ridge's walls
+    ridge = IoUMetric(small_map.ground_truth, small_map.valid_space, wall_threshold=0.3,
+                      wall_rule="ridge")
+    mean = rng.random(d.mean.shape).astype(np.float32)
+    res = ridge.counts(mean, d.observed)
+    assert pv.wrong_cells(mean, d.observed, ridge).sum() == res.fp + res.fn
+    _, _, fp, fn = reference.iou(predicted_walls(mean, 0.3, "ridge"), d.observed,
+                                 small_map.ground_truth, small_map.valid_space)
+    assert (fp, fn) == (res.fp, res.fn) and (fp, fn) != tuple(
+        reference.iou(mean >= 0.3, d.observed, small_map.ground_truth, small_map.valid_space)[2:])
 
 
 def test_realised_gain_against_a_slow_scan(small_map):
