@@ -18,6 +18,11 @@ from mapexrl.sources import maps_for
 from .core import best_of, fig, largest_map
 
 
+#: issue 14's bars on the building-held-out quality (a new building is what the artifact is
+#: judged on)
+IOU_TARGETS = {"predictor_held_out_iou_at_20": ">= 0.435", "predictor_held_out_iou_at_40": ">= 0.62"}
+
+
 def quality_figures(q, method: str, prefix: str, observed: bool = True) -> dict:
     """The quality bars of ``method`` in a table of :func:`quality.evaluate_quality`."""
     out = {}
@@ -29,11 +34,13 @@ def quality_figures(q, method: str, prefix: str, observed: bool = True) -> dict:
     out[f"{prefix}_gain_vs_thicken_40_60"] = fig(gain_thick[mid].mean(), "IoU", ">= +0.05")
     out[f"{prefix}_min_gain_vs_observed"] = fig(gain.min(), "IoU", ">= 0 at every level")
     for lv in piv.index:
-        out[f"{prefix}_iou_at_{int(round(lv * 100))}"] = fig(piv.loc[lv, method], "IoU")
+        key = f"{prefix}_iou_at_{int(round(lv * 100))}"
+        out[key] = fig(piv.loc[lv, method], "IoU", IOU_TARGETS.get(key))
         if observed:
             out[f"{prefix}_observed_iou_at_{int(round(lv * 100))}"] = fig(piv.loc[lv, "observed"], "IoU")
     rows = q[q.method == method]
-    out[f"{prefix}_variance_auroc"] = fig(np.nanmean(rows.auroc), "AUROC", ">= 0.75")
+    # issue 14 retired the AUROC >= 0.75 bar: a diagnostic now
+    out[f"{prefix}_variance_auroc"] = fig(np.nanmean(rows.auroc), "AUROC")
     out[f"{prefix}_variance_auroc_50cm"] = fig(np.nanmean(rows.auroc_tol),
                                                "AUROC, errors within the metric's 50 cm forgiven")
     return out
