@@ -170,13 +170,14 @@ def test_missing_policy_is_a_clear_error(tmp_path):
 def test_export_is_resumed_from_the_full_model(small_map, tmp_path):
     """Killed between the full model and the policy export: a rerun exports, does not retrain."""
     path = tiny_sac(small_map, tmp_path, steps=30)
-    before = checkpoints.load_policy(path, "sac").state_dict()
+    # the export holds the actor only (the critics of a loaded policy are fresh initialisations)
+    before = checkpoints.actor_state(checkpoints.load_policy(path, "sac"))
     path.unlink()
     mtime = (tmp_path / "model.zip").stat().st_mtime_ns
     assert tiny_sac(small_map, tmp_path, steps=30) == path
     assert (tmp_path / "model.zip").stat().st_mtime_ns == mtime  # not retrained
-    after = checkpoints.load_policy(path, "sac").state_dict()
-    assert before.keys() == after.keys()
+    after = checkpoints.actor_state(checkpoints.load_policy(path, "sac"))
+    assert before.keys() == after.keys() and any(k.startswith("actor.") for k in before)
     assert all(torch.equal(before[k], after[k]) for k in before)
 
 
