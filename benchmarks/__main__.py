@@ -30,7 +30,9 @@ SUITES = {"core": core.run, "simulator": simulator.run, "evaluation": evaluation
           "planning_value_ffc": planning_value.run_ffc,
           "planning_value_ffc_held_out": planning_value.run_ffc_held_out,
           "predictor_unweighted": predictor.run_unweighted,
-          "planning_value_unweighted": planning_value.run_unweighted}
+          "planning_value_unweighted": planning_value.run_unweighted,
+          "predictor_unweighted_held_out": predictor.run_unweighted_held_out,
+          "planning_value_unweighted_held_out": planning_value.run_unweighted_held_out}
 
 
 def main(argv=None) -> int:

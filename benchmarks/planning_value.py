@@ -74,13 +74,12 @@ def run_ffc(quick: bool = False) -> dict:
     return scored(f"ensemble:{DEFAULT_FFC_WEIGHTS}", suffix="_ffc", quick=quick)
 
 
-def run_ffc_held_out(quick: bool = False) -> dict:
-    """Its building-held-out members (``weights/predictor_ffc_held_out/<building>``), each test
-    map scored with the one that never saw its building; suffix ``_ffc_held_out``."""
+def held_out_scored(root, suffix: str, quick: bool = False) -> dict:
+    """:func:`scored` of the building-held-out ensembles under ``root`` (one folder per test
+    building), each test map scored with the one that never saw its building."""
     from mapexrl.maps import Map, building_of
     from mapexrl.prediction.ensemble import EnsemblePredictor
     from mapexrl.prediction.held_out import test_buildings
-    root = FFC_HELD_OUT_ROOT
     missing = [b for b in test_buildings() if not (root / b / "manifest.json").exists()]
     if missing:
         print(f"(no held-out ensembles for {', '.join(missing)} in {root}: skipped)")
@@ -92,7 +91,13 @@ def run_ffc_held_out(quick: bool = False) -> dict:
         if b not in loaded:
             loaded[b] = EnsemblePredictor(root / b, device="cpu", threads=2)
         return loaded[b]
-    return scored(factory, suffix="_ffc_held_out", quick=quick)
+    return scored(factory, suffix=suffix, quick=quick)
+
+
+def run_ffc_held_out(quick: bool = False) -> dict:
+    """Its building-held-out members (``weights/predictor_ffc_held_out/<building>``); suffix
+    ``_ffc_held_out``."""
+    return held_out_scored(FFC_HELD_OUT_ROOT, "_ffc_held_out", quick)
 
 
 def run_unweighted(quick: bool = False) -> dict:
@@ -103,3 +108,10 @@ def run_unweighted(quick: bool = False) -> dict:
         print(f"(no ensemble in {UNWEIGHTED_WEIGHTS}: skipped)")
         return {}
     return scored(f"ensemble:{UNWEIGHTED_WEIGHTS}", suffix="_unweighted", quick=quick)
+
+
+def run_unweighted_held_out(quick: bool = False) -> dict:
+    """The unweighted variant's building-held-out twins
+    (``weights/predictor_unweighted_held_out/<building>``); suffix ``_unweighted_held_out``."""
+    from .predictor import UNWEIGHTED_HELD_OUT_ROOT
+    return held_out_scored(UNWEIGHTED_HELD_OUT_ROOT, "_unweighted_held_out", quick)

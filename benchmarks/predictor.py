@@ -119,6 +119,9 @@ def test_quality(ens, prefix: str, quick: bool = False) -> dict:
 #: the compact recipe with pos_weight 1 (issue 14): ``python -m mapexrl.prediction.variant --out
 #: weights/predictor_unweighted --pos-weight 1 --threads 1``
 UNWEIGHTED_WEIGHTS = DEFAULT_WEIGHTS.parent / "predictor_unweighted"
+#: its building-held-out twins (``python -m mapexrl.prediction.held_out --weights
+#: weights/predictor_unweighted --held-out-root weights/predictor_unweighted_held_out ...``)
+UNWEIGHTED_HELD_OUT_ROOT = DEFAULT_WEIGHTS.parent / "predictor_unweighted_held_out"
 
 
 def run_unweighted(quick: bool = False) -> dict:
@@ -129,3 +132,9 @@ def run_unweighted(quick: bool = False) -> dict:
         return {}
     return test_quality(EnsemblePredictor(UNWEIGHTED_WEIGHTS, device="cpu", threads=2),
                         "predictor_unweighted", quick)
+
+
+def run_unweighted_held_out(quick: bool = False) -> dict:
+    """The building-held-out quality of the unweighted variant, prefix
+    ``predictor_unweighted_held_out``."""
+    return run_held_out(quick, root=UNWEIGHTED_HELD_OUT_ROOT, prefix="predictor_unweighted_held_out")
