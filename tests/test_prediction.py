@@ -226,3 +226,24 @@ def test_held_out_summary_side_by_side(tmp_path):
     assert q[q.method == "ensemble_held_out"].iou.mean() == pytest.approx(0.53)
     assert "| 0.400 | 0.400 | 0.500 | 0.600 | 0.530 |" in text
 
+
+
+def test_held_out_summary_of_another_folder_leaves_the_default_alone(tmp_path):
+    """``--summary --results DIR`` (a variant's twins) reads and writes DIR only, without the
+    committed ensemble's MapEx rows."""
+    import pandas as pd
+    from mapexrl.prediction import held_out
+    other = tmp_path / "predictor_variant"
+    other.mkdir()
+    for b in held_out.test_buildings():
+        pd.DataFrame([{"map": b, "start_index": 0, "planner": "nearest", "level": 0.4,
+                       "coverage": 0.4, "method": m, "iou": v, "auroc": np.nan}
+                      for m, v in (("observed", 0.4), ("thicken", 0.5), ("ensemble", 0.6),
+                                   ("ensemble_held_out", 0.55))]
+                     ).to_csv(other / f"held_out_{b}.csv", index=False)
+    (tmp_path / "evaluation" / "ensemble").mkdir(parents=True)
+    pd.DataFrame({"method": ["mapex"], "map": ["x"], "start_index": [0], "reward": [1.0],
+                  "final_iou": [0.5]}).to_csv(tmp_path / "evaluation" / "ensemble" / "episodes.csv")
+    text = held_out.summary(tmp_path, quality_dir=other)
+    assert (other / "held_out.md").exists() and not (tmp_path / "predictor").exists()
+    assert "MapEx" not in text

@@ -44,10 +44,13 @@ def test_buildings() -> list[str]:
     return list(dict.fromkeys(building_of(m) for m in split_ids("test")))
 
 
-def summary(results=REPO_ROOT / "results") -> str:
+def summary(results=REPO_ROOT / "results", quality_dir=None) -> str:
     """The leakage report over every test building (see the module docstring); returns its
-    markdown and writes ``held_out.{md,csv}`` beside the per-building files."""
-    out = Path(results) / "predictor"
+    markdown and writes ``held_out.{md,csv}`` beside the per-building files, which are read from
+    ``quality_dir`` (default ``results/predictor``). The MapEx rows of Table II (``results/
+    evaluation``) are the committed ensemble's, so they are added only for the default folder."""
+    out = Path(results) / "predictor" if quality_dir is None else Path(quality_dir)
+    with_table2 = out.resolve() == (Path(results) / "predictor").resolve()
     missing = [b for b in test_buildings() if not (out / f"held_out_{b}.csv").exists()]
     if missing:
         raise FileNotFoundError(
@@ -69,7 +72,7 @@ def summary(results=REPO_ROOT / "results") -> str:
     rows = []
     for predictor in ("ensemble", "ensemble_held_out"):
         f = Path(results) / "evaluation" / predictor / "episodes.csv"
-        if f.exists():
+        if with_table2 and f.exists():
             df = pd.read_csv(f)
             df = df[(df["method"] == "mapex") & df["map"].isin(split_ids("test"))]
             rows.append(df.assign(method=f"mapex ({predictor})"))
@@ -90,7 +93,7 @@ def summary(results=REPO_ROOT / "results") -> str:
             cells[label] = f"{mean:+.1f} ± {half:.1f} ({k})"
         md += ["Paired by start (held-out minus main ensemble; mean ± 95 % CI, episodes):\n",
                df_to_markdown(pd.DataFrame([cells], index=["MapEx reward difference"])), ""]
-    else:
+    elif with_table2:
         md += ["MapEx with the held-out ensembles: not evaluated yet (`python -m mapexrl evaluate "
                "--methods mapex --maps test --predictor ensemble_held_out`).", ""]
     text = "\n".join(md)
@@ -148,7 +151,7 @@ def recipe_of(manifest: dict, profile: str = "paper") -> TrainConfig:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m mapexrl.prediction.held_out", description=__doc__)
     ap.add_argument("--summary", action="store_true",
-                    help="gather every building's results into results/predictor/held_out.md")
+                    help="gather every building's results (in --results) into held_out.md there")
     ap.add_argument("--building", help="building id (see mapexrl/data/splits.json)")
     ap.add_argument("--train", action="store_true", help="train/resume the held-out ensemble first")
     ap.add_argument("--starts", type=int, default=3, help="fixed starts per test map")
@@ -163,7 +166,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.summary:
         try:
-            print(summary())
+            print(summary(quality_dir=Path(args.results)))
         except FileNotFoundError as err:
             print(f"error: {err}", file=sys.stderr)
             return 2
