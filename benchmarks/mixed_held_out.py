@@ -87,21 +87,13 @@ def calibrate(w_ffc: float) -> tuple[pd.DataFrame, float]:
 
 
 def test_quality(w_ffc: float, threshold: float) -> pd.DataFrame:
-    from mapexrl import evaluation
-    from mapexrl.maps import building_of
-    from mapexrl.sources import maps_for
-    from mapexrl.prediction import quality
-    from mapexrl.prediction.held_out import test_buildings
-    test = maps_for("test").maps
-    starts = evaluation.load_eval_starts(test)
-    parts = []
-    for b in test_buildings():
-        ms = [m for m in test if building_of(m.map_id) == b]
+    from .predictor import held_out_quality
+
+    def predictors_of(b):
         preds = twins(b, w_ffc)
         preds["mixed"].wall_threshold = threshold
-        snaps = quality.test_snapshots(ms, starts, n_starts=3)
-        parts.append(quality.evaluate_quality(ms, snaps, preds))
-    return pd.concat(parts)
+        return preds
+    return held_out_quality(predictors_of)
 
 
 def main(argv=None) -> int:

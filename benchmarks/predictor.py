@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import time
+from typing import Callable
 
 import numpy as np
 
@@ -46,13 +47,27 @@ def quality_figures(q, method: str, prefix: str, observed: bool = True) -> dict:
     return out
 
 
+def held_out_quality(predictors_of: Callable[[str], dict], quick: bool = False):
+    """The quality table (:func:`quality.evaluate_quality`) of the test maps, each building's maps
+    scored by ``predictors_of(building)`` (name -> predictor) on the same snapshots."""
+    import pandas as pd
+
+    from mapexrl.maps import building_of
+    from mapexrl.prediction.held_out import test_buildings
+    test = maps_for("test").maps
+    starts = evaluation.load_eval_starts(test)
+    parts = []
+    for b in test_buildings():
+        ms = [m for m in test if building_of(m.map_id) == b]
+        snaps = quality.test_snapshots(ms, starts, n_starts=1 if quick else 3)
+        parts.append(quality.evaluate_quality(ms, snaps, predictors_of(b)))
+    return pd.concat(parts)
+
+
 def run_held_out(quick: bool = False, root=None, prefix: str = "predictor_held_out") -> dict:
     """The same quality bars for the building-held-out ensembles: each test map scored with the
     ensemble that never saw a floor of its building (mapexrl.prediction.held_out), those under
     ``root`` (default ``weights/predictor_held_out``)."""
-    import pandas as pd
-
-    from mapexrl.maps import building_of
     from mapexrl.artifacts import HELD_OUT_ROOT
     from mapexrl.prediction.held_out import test_buildings
     root = HELD_OUT_ROOT if root is None else root
@@ -60,15 +75,9 @@ def run_held_out(quick: bool = False, root=None, prefix: str = "predictor_held_o
     if missing:
         print(f"(no held-out ensembles for {', '.join(missing)} in {root}: skipped)")
         return {}
-    test = maps_for("test").maps
-    starts = evaluation.load_eval_starts(test)
-    parts = []
-    for b in test_buildings():
-        ms = [m for m in test if building_of(m.map_id) == b]
-        snaps = quality.test_snapshots(ms, starts, n_starts=1 if quick else 3)
-        parts.append(quality.evaluate_quality(
-            ms, snaps, {"ensemble_held_out": EnsemblePredictor(root / b, device="cpu", threads=2)}))
-    return quality_figures(pd.concat(parts), "ensemble_held_out", prefix, observed=False)
+    q = held_out_quality(
+        lambda b: {"ensemble_held_out": EnsemblePredictor(root / b, device="cpu", threads=2)}, quick)
+    return quality_figures(q, "ensemble_held_out", prefix, observed=False)
 
 
 def run(quick: bool = False, weights_dir=DEFAULT_WEIGHTS, prefix: str = "predictor") -> dict:

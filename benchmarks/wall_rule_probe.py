@@ -26,14 +26,20 @@ from mapexrl.walls import predicted_walls
 PROBE_LEVELS = tuple(LEVELS) + (0.9,)
 
 
+def rule(kind: str, threshold: float, hi: float | None = None):
+    """mean -> bool walls: ``kind`` "threshold" or "ridge" of :func:`predicted_walls` at
+    ``threshold``, or "union": the ridge at ``threshold`` or the mean >= ``hi``."""
+    if kind == "union":
+        return lambda mu: predicted_walls(mu, threshold, "ridge") | (mu >= hi)
+    return lambda mu: predicted_walls(mu, threshold, kind)
+
+
 def rules() -> dict:
     """name -> (mean -> bool walls): the plain cut and the ridge as committed, and the unions."""
-    out = {"plain 0.35": lambda mu: predicted_walls(mu, 0.35, "threshold"),
-           "ridge 0.15": lambda mu: predicted_walls(mu, 0.15, "ridge")}
+    out = {"plain 0.35": rule("threshold", 0.35), "ridge 0.15": rule("ridge", 0.15)}
     for lo in (0.10, 0.15, 0.20):
         for hi in (0.35, 0.45, 0.55, 0.65, 0.75):
-            out[f"union lo {lo} hi {hi}"] = (
-                lambda lo, hi: lambda mu: predicted_walls(mu, lo, "ridge") | (mu >= hi))(lo, hi)
+            out[f"union lo {lo} hi {hi}"] = rule("union", lo, hi)
     return out
 
 

@@ -39,7 +39,8 @@ from mapexrl.planners import RULES, run_episode
 from mapexrl.planning_value import parse_maps
 from mapexrl.simulator import Simulator, paper_reward
 from mapexrl.starts import load_eval_starts
-from mapexrl.walls import predicted_walls
+
+from .wall_rule_probe import rule
 
 METHODS = ("mapex", "utility_greedy", "prediction_greedy", "nearest")
 #: the rule in force (the committed manifests' ridge at 0.15), the reference of the paired columns
@@ -51,15 +52,11 @@ STARTS = 3
 
 def rules() -> dict:
     """name -> (mean -> bool walls): plain cuts, ridges and their unions (walls where the mean
-    is >= hi, or a ridge of the mean at >= lo)."""
-    out = {f"plain {t:.2f}": (lambda t: lambda mu: predicted_walls(mu, t, "threshold"))(t)
-           for t in (0.30, 0.35, 0.40, 0.50)}
-    out.update({f"ridge {t:.2f}": (lambda t: lambda mu: predicted_walls(mu, t, "ridge"))(t)
-                for t in (0.10, 0.15, 0.20)})
-    for lo in (0.10, 0.15):
-        for hi in (0.35, 0.45, 0.55, 0.65, 0.75):
-            out[f"union {lo:.2f} {hi:.2f}"] = (lambda lo, hi: lambda mu: predicted_walls(
-                mu, lo, "ridge") | (mu >= hi))(lo, hi)
+    is >= hi, or a ridge of the mean at >= lo; :func:`.wall_rule_probe.rule`)."""
+    out = {f"plain {t:.2f}": rule("threshold", t) for t in (0.30, 0.35, 0.40, 0.50)}
+    out.update({f"ridge {t:.2f}": rule("ridge", t) for t in (0.10, 0.15, 0.20)})
+    out.update({f"union {lo:.2f} {hi:.2f}": rule("union", lo, hi)
+                for lo in (0.10, 0.15) for hi in (0.35, 0.45, 0.55, 0.65, 0.75)})
     return out
 
 
