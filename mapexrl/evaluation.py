@@ -117,6 +117,10 @@ def run_job(ep: Episode, spec: RunSpec, cfg: Config = Config()) -> dict:
         torch.set_num_threads(spec.torch_threads)
     m = _map(ep.map_id, spec.data_dir)
     sim = Simulator(m, registry.make_predictor(spec.predictor, m), cfg)
+    precision = registry.predictor_precision(spec.predictor)
+    if precision and getattr(sim.predictor, "precision", precision) != precision:
+        raise RuntimeError(f"{spec.predictor}: built in {sim.predictor.precision}, but this run "
+                           f"records {precision} ($MAPEXRL_PREDICTOR_PRECISION changed?)")
     planner = registry.make_planner(ep.method, spec.policy_dir)
     t = time.perf_counter()
     summary = run_episode(sim, planner, ep.start, seed=ep.seed)
@@ -126,7 +130,7 @@ def run_job(ep: Episode, spec: RunSpec, cfg: Config = Config()) -> dict:
            **{k: v for k, v in summary.items() if k not in ("map", "start_row", "start_col")},
            "wall_time_s": time.perf_counter() - t, "code_version": spec.code_version,
            "library_sha": spec.library_sha, "config_sha": config_sha(cfg),
-           "kth": spec.kth, "predictor_precision": getattr(sim.predictor, "precision", ""),
+           "kth": spec.kth, "predictor_precision": precision,
            **weights_tags(ep.method, spec, ep.map_id)}
     folder = Path(spec.out_dir) / "episodes"
     log = sim.log
@@ -140,7 +144,7 @@ def run_job(ep: Episode, spec: RunSpec, cfg: Config = Config()) -> dict:
 
 #: what must be equal for a finished episode to stand for a requested one (besides its file name)
 IDENTITY_FIELDS = ("start_row", "start_col", "seed", "predictor", "policy_sha", "predictor_sha",
-                   "config_sha", "library_sha")
+                   "predictor_precision", "config_sha", "library_sha")
 
 
 class RunMismatch(ValueError):
@@ -160,6 +164,7 @@ def expected_identity(ep: Episode, spec: RunSpec, cfg: Config) -> dict:
     """The :data:`IDENTITY_FIELDS` a row of episode ``ep`` of this run carries."""
     return {"start_row": ep.start[0], "start_col": ep.start[1], "seed": ep.seed,
             "predictor": spec.predictor, **weights_tags(ep.method, spec, ep.map_id),
+            "predictor_precision": registry.predictor_precision(spec.predictor),
             "config_sha": config_sha(cfg), "library_sha": spec.library_sha}
 
 

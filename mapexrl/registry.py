@@ -100,11 +100,12 @@ _ENSEMBLES: dict = {}
 def ensemble(weights_dir: str | Path | None = None) -> Predictor:
     """The learned ensemble of ``weights_dir`` (default: the committed ``weights/predictor``),
     loaded once per process and shared by every map."""
-    from .prediction.ensemble import EnsemblePredictor  # torch: loaded only when asked for
-    key = str(weights_dir or artifacts.PREDICTOR_WEIGHTS)
+    from .prediction.ensemble import EnsemblePredictor, default_precision  # torch: when asked for
+    folder = str(weights_dir or artifacts.PREDICTOR_WEIGHTS)
+    key = (folder, default_precision())
     if key not in _ENSEMBLES:
-        _ENSEMBLES[key] = EnsemblePredictor(key)
-        path = Path(key).resolve()
+        _ENSEMBLES[key] = EnsemblePredictor(folder)
+        path = Path(folder).resolve()
         if path != Path(artifacts.PREDICTOR_WEIGHTS).resolve():  # named as its spec (sessions)
             _ENSEMBLES[key].name = "ensemble:" + str(
                 path.relative_to(REPO_ROOT) if path.is_relative_to(REPO_ROOT) else path)
@@ -254,6 +255,17 @@ def weights_tags(method: str, predictor: str, policy_dir=None, map_id: str | Non
     if folder is not None:
         tags["predictor_sha"] = artifacts.content_sha(artifacts.ensemble_files(folder))
     return tags
+
+
+def predictor_precision(predictor: str) -> str:
+    """The inference precision (``"fp32"`` / ``"bf16"``) of the learned predictor ``predictor``
+    as this process builds it (``$MAPEXRL_PREDICTOR_PRECISION``, else fp32); ``""`` for a
+    predictor without weights or of your own. Stored in each row; a finished episode of another
+    precision is run again."""
+    if not parse_predictor(predictor).learned:
+        return ""
+    from .prediction.ensemble import default_device, resolve_precision  # torch
+    return resolve_precision(None, default_device())
 
 
 def uses_torch(method: str, predictor: str) -> bool:

@@ -48,3 +48,46 @@ def test_paired_effects_and_leaving_the_building(tmp_path):
     assert row["reward before"] == pytest.approx(200) and row["before from"] == "before"
     assert effects.short_method("tools.diagnostic_planners:PredictionGreedy") == "prediction_greedy"
     assert effects.short_method("mapex") == "mapex"
+
+
+def test_paired_effect_writes_the_paired_table_and_refuses_a_folder_without_episodes(tmp_path):
+    from benchmarks import paired_effect
+
+    occ = np.full((60, 80), 254, np.uint8)
+    occ[[10, 40], 10:70] = 0
+    occ[10:41, [10, 69]] = 0
+    valid = np.zeros_like(occ)
+    valid[11:40, 11:69] = 1
+    (tmp_path / "maps" / "tiny").mkdir(parents=True)
+    np.save(tmp_path / "maps" / "tiny" / "occ_map.npy", occ)
+    np.save(tmp_path / "maps" / "tiny" / "valid_space.npy", valid)
+    inside = [(10, 20), (12, 20)]
+    before = _folder(tmp_path, "before", [100.0, 200.0], [inside, inside])
+    after = _folder(tmp_path, "after", [150.0, 150.0], [inside, inside])
+    (after / "command.txt").write_text("python -m mapexrl evaluate --methods nearest")
+    out = tmp_path / "retrain.md"
+    assert paired_effect.main([str(before), str(after), "--out", str(out),
+                                "--data", str(tmp_path / "maps")]) == 0
+    text = out.read_text()
+    assert "| nearest | Combined | 150.0 | 150.0 | 0.0 |" in text
+    assert "python -m mapexrl evaluate --methods nearest" in text and "(no command.txt)" in text
+    with pytest.raises(SystemExit, match="no episodes/ folder"):
+        paired_effect.main([str(tmp_path / "maps"), str(after)])
+
+
+def test_generated_paired_counts_identical_episodes_and_names_a_missing_folder(tmp_path):
+    import pandas as pd
+
+    from benchmarks import generated_paired
+
+    rows = [{"method": meth, "map": f"gen_{p}", "start_index": s, "reward": r}
+            for meth, rewards in (("mapexrl_plus", [10.0, 20.0, 30.0, 40.0]),
+                                  ("utility_greedy", [10.0, 20.0, 30.0, 36.0]))
+            for (p, s), r in zip([(0, 0), (0, 1), (1, 0), (1, 1)], rewards)]
+    pd.DataFrame(rows).to_csv(tmp_path / "episodes.csv", index=False)
+    assert generated_paired.main([str(tmp_path)]) == 0
+    text = (tmp_path / "paired.md").read_text()
+    # mean difference 1.0 over 4 episodes, 3 of them identical
+    assert "| mapexrl_plus − utility_greedy | 1.0 |" in text and text.split("\n")[6].endswith("| 3 |")
+    with pytest.raises(SystemExit, match="no episodes.csv"):
+        generated_paired.main([str(tmp_path / "nowhere")])

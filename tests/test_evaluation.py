@@ -118,7 +118,7 @@ def test_fixed_starts_file_is_valid():
     assert all(len(v) == 15 for v in doc["maps"].values())
 
 
-def test_finished_episodes_of_another_run_are_never_reused(tmp_path):
+def test_finished_episodes_of_another_run_are_never_reused(tmp_path, monkeypatch):
     """A finished episode stands for a requested one only when its weights, start, seed,
     predictor, config and library are the same; otherwise the call refuses, or replaces it."""
     from mapexrl.config import configure
@@ -143,6 +143,17 @@ def test_finished_episodes_of_another_run_are_never_reused(tmp_path):
                                  cfg)[0][1] == "predictor"
     assert evaluation.mismatches(tmp_path / "out", [ep], dataclasses.replace(spec, library_sha="lib2"),
                                  cfg)[0][1] == "library_sha"
+    # another inference precision of the ensemble is another run (a bf16 CPU gives other episodes)
+    ens_spec = dataclasses.replace(spec, predictor="ensemble:" + str(tmp_path / "ens"))
+    (folder / f"{ep.key}.json").write_text(json.dumps(
+        {"method": "mapexrl", **evaluation.expected_identity(ep, ens_spec, cfg)}))
+    assert json.loads((folder / f"{ep.key}.json").read_text())["predictor_precision"] == "fp32"
+    assert evaluation.mismatches(tmp_path / "out", [ep], ens_spec, cfg) == []
+    monkeypatch.setenv("MAPEXRL_PREDICTOR_PRECISION", "bf16")
+    assert evaluation.mismatches(tmp_path / "out", [ep], ens_spec, cfg)[0][1] == "predictor_precision"
+    monkeypatch.delenv("MAPEXRL_PREDICTOR_PRECISION")
+    assert evaluation.expected_identity(ep, spec, cfg)["predictor_precision"] == ""  # no network
+    (folder / f"{ep.key}.json").write_text(json.dumps(row))
     (pol / "policy.pt").write_bytes(b"second")
     assert evaluation.mismatches(tmp_path / "out", [ep], spec, cfg)[0][1] == "policy_sha"
     with pytest.raises(evaluation.RunMismatch, match="policy_sha .* there.*--replace"):

@@ -147,6 +147,29 @@ def test_ensemble_contract_and_round_trip(snapshots, small_map, tmp_path):
         EnsemblePredictor(tmp_path / "nowhere")
 
 
+def test_precision_is_fp32_unless_asked_whatever_the_cpu(snapshots, small_map, tmp_path, monkeypatch):
+    """Episodes must not depend on the CPU: fp32 by default, bf16 only when asked for (by the
+    argument or $MAPEXRL_PREDICTOR_PRECISION), a bad value named in one line."""
+    from mapexrl.prediction import ensemble as ens_mod
+    root = make_ensemble(snapshots, tmp_path)
+    monkeypatch.delenv(ens_mod.PRECISION_ENV, raising=False)
+    monkeypatch.setattr(ens_mod, "cpu_has_bf16", lambda: True)   # as on a CPU with AVX512-BF16
+    assert EnsemblePredictor(root, device="cpu").precision == "fp32"
+    assert EnsemblePredictor(root, device="cpu", precision="auto").precision == "bf16"
+    monkeypatch.setenv(ens_mod.PRECISION_ENV, "bf16")
+    p = EnsemblePredictor(root, device="cpu")
+    assert p.precision == "bf16" and p.dtype == torch.bfloat16
+    assert EnsemblePredictor(root, device="cpu", precision="fp32").precision == "fp32"
+    monkeypatch.setattr(ens_mod, "cpu_has_bf16", lambda: False)
+    monkeypatch.setenv(ens_mod.PRECISION_ENV, "auto")
+    assert EnsemblePredictor(root, device="cpu").precision == "fp32"
+    monkeypatch.setenv(ens_mod.PRECISION_ENV, "half")
+    with pytest.raises(ValueError, match="MAPEXRL_PREDICTOR_PRECISION='half'"):
+        EnsemblePredictor(root, device="cpu")
+    with pytest.raises(ValueError, match="precision must be one of"):
+        EnsemblePredictor(root, device="cpu", precision="fp16")
+
+
 def test_quality_helpers():
     obs = np.full((12, 12), UNKNOWN, np.float32)
     obs[6, 6] = OCCUPIED

@@ -8,6 +8,7 @@ the GPU when one is present (``device=None``).
 from __future__ import annotations
 
 import json
+import os
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
@@ -40,6 +41,33 @@ def default_device() -> torch.device:
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
 
+#: the environment variable that sets :class:`EnsemblePredictor`'s precision where none is given
+PRECISION_ENV = "MAPEXRL_PREDICTOR_PRECISION"
+#: what it and ``precision=`` accept
+PRECISIONS = ("fp32", "bf16", "auto")
+
+
+def default_precision() -> str:
+    """``$MAPEXRL_PREDICTOR_PRECISION``, else ``"fp32"``: the same numbers on every CPU (with
+    ``"auto"`` a CPU with native bfloat16 runs bf16, and its episodes differ from fp32 ones)."""
+    value = os.environ.get(PRECISION_ENV, "fp32")
+    if value not in PRECISIONS:
+        raise ValueError(f"${PRECISION_ENV}={value!r}: expected one of {', '.join(PRECISIONS)}")
+    return value
+
+
+def resolve_precision(precision: str | None, device: torch.device) -> str:
+    """``"fp32"`` or ``"bf16"`` for a requested precision (None: :func:`default_precision`) on
+    ``device``; ``"auto"`` is bf16 on a CPU with native bf16 support, else fp32."""
+    if precision is None:
+        precision = default_precision()
+    if precision == "auto":
+        precision = "bf16" if (device.type == "cpu" and cpu_has_bf16()) else "fp32"
+    if precision not in ("fp32", "bf16"):
+        raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
+    return precision
+
+
 #: the wall threshold a new ensemble of a profile records in its manifest (the probability at which
 #: its mean is binarised for the IoU), as chosen on validation maps by :mod:`.calibrate`
 #: (``results/predictor/wall_threshold_ridge.md``, the rule of :data:`WALL_RULE_OF_PROFILE`);
@@ -63,13 +91,15 @@ class EnsemblePredictor(Predictor):
         threads: CPU threads for inference (None leaves torch's setting).
         precision: ``"fp32"``, ``"bf16"``, or ``"auto"``: bfloat16 on a CPU with native bf16
             support (AVX512-BF16 / AMX, 3x faster there; probabilities within 0.02 of fp32),
-            float32 otherwise and on a GPU. Fix it to compare numbers across machines.
+            float32 otherwise and on a GPU. None (the default): ``$MAPEXRL_PREDICTOR_PRECISION``,
+            else fp32, so that a run gives the same numbers on every CPU (until session 24 the
+            default was ``"auto"``, and Table II depended on the machine's CPU).
     """
 
     name = "ensemble"
 
     def __init__(self, weights_dir: str | Path = DEFAULT_WEIGHTS, device: str | None = None,
-                 threads: int | None = None, precision: str = "auto"):
+                 threads: int | None = None, precision: str | None = None):
         self.weights_dir = Path(weights_dir)
         manifest_path = self.weights_dir / "manifest.json"
         if not manifest_path.exists():
@@ -95,11 +125,7 @@ class EnsemblePredictor(Predictor):
         self.device = torch.device(device) if device else default_device()
         if threads is not None:
             torch.set_num_threads(threads)
-        if precision == "auto":
-            precision = "bf16" if (self.device.type == "cpu" and cpu_has_bf16()) else "fp32"
-        if precision not in ("fp32", "bf16"):
-            raise ValueError(f"precision must be 'auto', 'fp32' or 'bf16', got {precision!r}")
-        self.precision = precision
+        self.precision = precision = resolve_precision(precision, self.device)
         self.dtype = torch.bfloat16 if precision == "bf16" else torch.float32
         self.members = []
         for member in self.manifest["members"]:
