@@ -14,9 +14,9 @@ from mapexrl.diagnostics.pairs import load_episodes, paired_table
 from mapexrl.tables import df_to_markdown
 
 
-def identical(rows, a: str, b: str) -> int:
-    """Episodes (same plan and start) whose rewards are equal to the last bit."""
-    w = rows.pivot_table(index=["map", "start_index"], columns="method", values="reward")
+def identical(w, a: str, b: str) -> int:
+    """Episodes (same plan and start; ``w``: rewards, plan and start x method) whose rewards
+    are equal to the last bit."""
     both = w[[a, b]].dropna()
     return int((both[a] == both[b]).sum())
 
@@ -32,7 +32,8 @@ def main(argv=None) -> int:
     table = paired_table({a.folder.name: rows})
     if table.empty:
         raise SystemExit(f"{a.folder}: no pair of methods of results/diagnostics/paired.md ran there")
-    table["identical"] = [identical(rows, *d.split(" − ")) for d in table["difference"]]
+    w = rows.pivot_table(index=["map", "start_index"], columns="method", values="reward")
+    table["identical"] = [identical(w, *d.split(" − ")) for d in table["difference"]]
     means = rows.groupby("method")["reward"].mean().sort_values(ascending=False)
     text = (f"# Paired differences on {a.folder.name}\n\nWritten by `python -m "
             f"benchmarks.generated_paired {a.folder}`: reward(a) − reward(b) over the (plan, "

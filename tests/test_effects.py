@@ -20,17 +20,23 @@ def _folder(root, name, rewards, trajectories):
     return root / name
 
 
-def test_paired_effects_and_leaving_the_building(tmp_path):
-    # raw MapEx arrays at 0.05 m: a room with an opening in its bottom wall, free space outside
+def _tiny_map(root):
+    """Raw MapEx arrays at 0.05 m under ``root/maps/tiny``: a room with an opening in its
+    bottom wall, free space outside; returns the maps folder."""
     occ = np.full((60, 80), 254, np.uint8)
     occ[[10, 40], 10:70] = 0
     occ[10:41, [10, 69]] = 0
     occ[40, 30:40] = 254
     valid = np.zeros_like(occ)
     valid[11:40, 11:69] = 1
-    (tmp_path / "maps" / "tiny").mkdir(parents=True)
-    np.save(tmp_path / "maps" / "tiny" / "occ_map.npy", occ)
-    np.save(tmp_path / "maps" / "tiny" / "valid_space.npy", valid)
+    (root / "maps" / "tiny").mkdir(parents=True)
+    np.save(root / "maps" / "tiny" / "occ_map.npy", occ)
+    np.save(root / "maps" / "tiny" / "valid_space.npy", valid)
+    return root / "maps"
+
+
+def test_paired_effects_and_leaving_the_building(tmp_path):
+    _tiny_map(tmp_path)
     inside, outside = [(10, 20), (12, 20)], [(10, 20), (27, 17)]  # 0.1 m cells; row 27 is outside
     before = _folder(tmp_path, "before", [100.0, 200.0, 300.0], [outside, inside, inside])
     after = _folder(tmp_path, "after", [110.0, 230.0, 300.0], [inside, inside, inside])
@@ -53,14 +59,7 @@ def test_paired_effects_and_leaving_the_building(tmp_path):
 def test_paired_effect_writes_the_paired_table_and_refuses_a_folder_without_episodes(tmp_path):
     from benchmarks import paired_effect
 
-    occ = np.full((60, 80), 254, np.uint8)
-    occ[[10, 40], 10:70] = 0
-    occ[10:41, [10, 69]] = 0
-    valid = np.zeros_like(occ)
-    valid[11:40, 11:69] = 1
-    (tmp_path / "maps" / "tiny").mkdir(parents=True)
-    np.save(tmp_path / "maps" / "tiny" / "occ_map.npy", occ)
-    np.save(tmp_path / "maps" / "tiny" / "valid_space.npy", valid)
+    _tiny_map(tmp_path)
     inside = [(10, 20), (12, 20)]
     before = _folder(tmp_path, "before", [100.0, 200.0], [inside, inside])
     after = _folder(tmp_path, "after", [150.0, 150.0], [inside, inside])
