@@ -18,9 +18,25 @@ from mapexrl.effects import paired
 from mapexrl.tables import df_to_markdown
 
 
-def _command(folder: Path) -> str:
+def _rel(p: Path) -> str:
+    p = p.resolve()
+    return str(p.relative_to(REPO_ROOT)) if p.is_relative_to(REPO_ROOT) else str(p)
+
+
+def _command(folder: Path, results: Path = REPO_ROOT / "results") -> str:
+    """What made the folder's episodes: its own ``command.txt``; the records of the pipeline's
+    stages that write their episodes there (stage 04 logs its runs beside Table II, in
+    ``results/table2/command.txt``, naming "episodes in <folder>"); and ``source.txt``, which a
+    copy kept under ``results/effects/`` carries."""
     path = folder / "command.txt"
-    return path.read_text().strip() if path.exists() else "(no command.txt)"
+    parts = [path.read_text().strip() if path.exists() else "(no command.txt)"]
+    mark = f"episodes in {_rel(folder)} "
+    for other in sorted(results.glob("*/command.txt")):
+        if other.resolve() != path.resolve() and mark in other.read_text():
+            parts.append(f"# {_rel(other)}\n{other.read_text().strip()}")
+    if (folder / "source.txt").exists():
+        parts.append(f"# {_rel(folder / 'source.txt')}\n{(folder / 'source.txt').read_text().strip()}")
+    return "\n".join(parts)
 
 
 def main(argv=None) -> int:
@@ -40,10 +56,7 @@ def main(argv=None) -> int:
         raise SystemExit(f"{a.before} and {a.after} have no episode in common")
     table = table.drop(columns=["left building before", "left building after", "before from"])
 
-    def rel(p: Path) -> str:
-        p = p.resolve()
-        return str(p.relative_to(REPO_ROOT)) if p.is_relative_to(REPO_ROOT) else str(p)
-
+    rel = _rel
     text = (f"# {a.title}\n\nWritten by `python -m benchmarks.paired_effect {rel(a.before)} "
             f"{rel(a.after)}`. Paired difference = after - before (reward), mean and 95 % t "
             f"interval over the episodes both folders hold.\n\n"

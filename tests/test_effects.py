@@ -74,6 +74,24 @@ def test_paired_effect_writes_the_paired_table_and_refuses_a_folder_without_epis
         paired_effect.main([str(tmp_path / "maps"), str(after)])
 
 
+def test_paired_effect_names_the_stage_records_and_the_source_of_a_folder(tmp_path):
+    from benchmarks import paired_effect
+
+    results = tmp_path / "results"
+    episodes = results / "evaluation" / "ensemble"
+    (episodes / "episodes").mkdir(parents=True)
+    (episodes / "command.txt").write_text("python -m mapexrl evaluate --methods nearest")
+    (results / "table2").mkdir()
+    record = f"notebook 04; episodes in {paired_effect._rel(episodes)} (config.json there)"
+    (results / "table2" / "command.txt").write_text(record)
+    (results / "other").mkdir()
+    (results / "other" / "command.txt").write_text("episodes in results/evaluation/elsewhere ")
+    text = paired_effect._command(episodes, results)
+    assert "--methods nearest" in text and record in text and "elsewhere" not in text
+    (episodes / "source.txt").write_text("copied before the retraining")
+    assert paired_effect._command(episodes, results).endswith("copied before the retraining")
+
+
 def test_generated_paired_counts_identical_episodes_and_names_a_missing_folder(tmp_path):
     import pandas as pd
 
