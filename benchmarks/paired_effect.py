@@ -56,13 +56,12 @@ def main(argv=None) -> int:
         raise SystemExit(f"{a.before} and {a.after} have no episode in common")
     table = table.drop(columns=["left building before", "left building after", "before from"])
 
-    rel = _rel
-    text = (f"# {a.title}\n\nWritten by `python -m benchmarks.paired_effect {rel(a.before)} "
-            f"{rel(a.after)}`. Paired difference = after - before (reward), mean and 95 % t "
+    text = (f"# {a.title}\n\nWritten by `python -m benchmarks.paired_effect {_rel(a.before)} "
+            f"{_rel(a.after)}`. Paired difference = after - before (reward), mean and 95 % t "
             f"interval over the episodes both folders hold.\n\n"
             + df_to_markdown(table, digits=1, index=False)
-            + f"\n\nBefore ({rel(a.before)}):\n\n```\n{_command(a.before)}\n```\n\n"
-            f"After ({rel(a.after)}):\n\n```\n{_command(a.after)}\n```\n")
+            + f"\n\nBefore ({_rel(a.before)}):\n\n```\n{_command(a.before)}\n```\n\n"
+            f"After ({_rel(a.after)}):\n\n```\n{_command(a.after)}\n```\n")
     if a.out:
         a.out.parent.mkdir(parents=True, exist_ok=True)
         a.out.write_text(text)
