@@ -31,7 +31,9 @@ def run(quick: bool = False) -> dict:
             out[f"train_{variant}_wall_h"] = fig(wall / 3600, f"h wall (recorded at training; "
                                                  f"{paused / 60:.0f} min of it paused)")
             # the bar counts the run's own time: not the pauses it spent stopped for other jobs
-            out[f"train_{variant}_unpaused_h"] = fig((wall - paused) / 3600, "h wall, pauses excluded",
+            threads = info.get("config", {}).get("threads")
+            out[f"train_{variant}_unpaused_h"] = fig((wall - paused) / 3600, "h wall, pauses excluded"
+                                                     + (f", {threads} torch thread(s)" if threads else ""),
                                                      "<= 3 h" if variant != "motion_primitive" else None)
             steps = info.get("num_timesteps", info.get("decisions"))
             out[f"train_{variant}_steps_per_s"] = fig(steps / max(wall - paused, 1e-9),
