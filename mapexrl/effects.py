@@ -47,12 +47,22 @@ EFFECTS = [
      "of 0.5; it moves every method's IoU and reward. MapExRL+ and No-Pred+ were also retrained "
      "(with this threshold and the total-variance score), so their rows carry both changes"),
     ("Predicted walls thinned to the ridges of the mean (issue 14)",
-     ["effects/ridge_before"], ["evaluation/ensemble"],
+     ["effects/ridge_before"],
+     ["evaluation/ensemble"],
      "cd71a5e -> 2c0e25a: a cell of the predicted map is a wall where the ensemble mean is >= "
      "0.15 and a ridge of the mean on the predictor grid (mapexrl.walls, chosen on validation "
      "maps, calibrate --rule ridge) instead of mean >= 0.35; it moves every method's IoU, reward "
      "and IoU stop; the imagined building of the lookahead rows keeps the plain cut at 0.35, and "
-     "no policy was retrained"),
+     "no policy was retrained then (the four successors were retrained since, in sessions 24 "
+     "and 25: the two sections below)"),
+    ("MapExRL+ and No-Pred+ retrained with the ridge rule (issue 15, session 24)",
+     ["effects/plus_retrain_before"], ["evaluation/ensemble"],
+     "45c6961 -> 48553e0: the two successors trained again with the current code (ridge wall "
+     "rule) by their committed command; results/plus/retrain.md"),
+    ("The lookahead successors retrained with the ridge rule (issue 15, session 25)",
+     ["effects/lookahead_retrain_before"], ["evaluation/ensemble"],
+     "733226d -> 5ac41c4: MapExRL+ (lookahead) and No-Pred+ (lookahead) trained again with the "
+     "current code by their committed command; results/plus_lookahead/retrain.md"),
 ]
 
 

@@ -37,7 +37,7 @@ from .artifacts import code_sha
 from .config import REPO_ROOT, resolve_data_dir
 from .maps import available_maps, split_ids
 from .progress import PROGRESS_ENV
-from .registry import missing_policy
+from .registry import TRAINED, missing_policy
 
 
 @dataclass(frozen=True)
@@ -61,12 +61,10 @@ class Stage:
     """The notebook's parameter naming the data folder (the CLI's ``--data``)."""
 
 
-#: the committed weights the evaluation stages depend on (a retrained policy reruns them)
-TRAINED_WEIGHTS = ("{weights}/predictor", "{weights}/policies/mapexrl/policy.pt",
-                   "{weights}/policies/no_pred/policy.pt",
-                   "{weights}/policies/motion_primitive/policy.pt",
-                   "{weights}/policies/mapexrl_plus/policy.pt",
-                   "{weights}/policies/no_pred_plus/policy.pt")
+#: the committed weights the evaluation stages depend on (a retrained policy reruns them): the
+#: ensemble and the policy file of every trained method of the registry
+TRAINED_WEIGHTS = ("{weights}/predictor",
+                   *(f"{{weights}}/policies/{name}/policy.pt" for name in TRAINED))
 #: episode budget B of the quick profile's evaluation stages (04, 06): a smoke run; the paper
 #: profile keeps the paper's 500 (the user-study stage always uses the study's budget)
 QUICK_BUDGET = 200

@@ -17,6 +17,11 @@ def test_a_stage_reads_its_notebook_and_the_modules_it_imports():
     assert {"mapexrl/evaluation.py", "mapexrl/tables.py", "mapexrl/simulator.py",
             "mapexrl/lidar.py", "mapexrl/__init__.py"} <= reads
     assert "weights/policies/mapexrl/policy.pt" in reads and "mapexrl/data" in reads
+    # every trained method's policy file (a retrained policy reruns the stage), the lookahead
+    # successors included: before session 26 the list was written out and had missed them
+    from mapexrl.registry import TRAINED
+    assert {f"weights/policies/{name}/policy.pt" for name in TRAINED} <= reads
+    assert {"mapexrl_plus_lookahead", "no_pred_plus_lookahead"} <= set(TRAINED)
     maps_stage = {st.name: st for st in pipeline.STAGES}["00_maps"]
     assert "mapexrl/study_view.py" not in {p.relative_to(REPO_ROOT).as_posix()
                                            for p in pipeline.stage_reads(maps_stage, paths)}
