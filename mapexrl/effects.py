@@ -21,6 +21,8 @@ from .tables import COMBINED, df_to_markdown, map_label, mean_ci
 RESULTS = REPO_ROOT / "results"
 EFFECTS_DIR = RESULTS / "effects"
 
+#: the evaluation folder of Table II (an after side that later changes keep moving)
+TODAY = "evaluation/ensemble"
 #: (title, before folders, after folders, what changed); folders under results/, an episode
 #: found in several is taken from the first
 EFFECTS = [
@@ -36,19 +38,19 @@ EFFECTS = [
      "code, whose episodes equal the committed ones (effects/exterior_before/source.txt): those "
      "are the baseline. Map 3 was not rerun with the stop rule (time)"),
     ("Prediction score sums the total predictive variance (issue 14)",
-     ["effects/total_variance_before"], ["evaluation/ensemble"],
+     ["effects/total_variance_before"], [TODAY],
      "8edf038 -> 89ecdcc: the prediction score sums p(1 - p) of the ensemble mean instead of the "
      "variance across the members; the methods that read it (the prediction rule, the Random Policy, MapExRL, "
      "MapExRL+, whose policies were trained with the old sum), all 75 starts"),
     ("Predicted map binarised at the calibrated wall threshold (issue 14)",
-     ["effects/wall_threshold_before"], ["evaluation/ensemble"],
+     ["effects/wall_threshold_before"], [TODAY],
      "7ad55de -> 0f8ee43: a cell of the predicted map is a wall where the "
      "ensemble mean is >= 0.35 (chosen on validation maps, mapexrl.prediction.calibrate) instead "
      "of 0.5; it moves every method's IoU and reward. MapExRL+ and No-Pred+ were also retrained "
      "(with this threshold and the total-variance score), so their rows carry both changes"),
     ("Predicted walls thinned to the ridges of the mean (issue 14)",
      ["effects/ridge_before"],
-     ["evaluation/ensemble"],
+     [TODAY],
      "cd71a5e -> 2c0e25a: a cell of the predicted map is a wall where the ensemble mean is >= "
      "0.15 and a ridge of the mean on the predictor grid (mapexrl.walls, chosen on validation "
      "maps, calibrate --rule ridge) instead of mean >= 0.35; it moves every method's IoU, reward "
@@ -56,11 +58,11 @@ EFFECTS = [
      "no policy was retrained then (the four successors were retrained since, in sessions 24 "
      "and 25: the two sections below)"),
     ("MapExRL+ and No-Pred+ retrained with the ridge rule (issue 15, session 24)",
-     ["effects/plus_retrain_before"], ["evaluation/ensemble"],
+     ["effects/plus_retrain_before"], [TODAY],
      "45c6961 -> 48553e0: the two successors trained again with the current code (ridge wall "
      "rule) by their committed command; results/plus/retrain.md"),
     ("The lookahead successors retrained with the ridge rule (issue 15, session 25)",
-     ["effects/lookahead_retrain_before"], ["evaluation/ensemble"],
+     ["effects/lookahead_retrain_before"], [TODAY],
      "733226d -> 5ac41c4: MapExRL+ (lookahead) and No-Pred+ (lookahead) trained again with the "
      "current code by their committed command; results/plus_lookahead/retrain.md"),
 ]
@@ -143,7 +145,9 @@ def main(argv=None) -> int:
              "were stopped early. Rows pair the episodes finished on both sides (n). Paired "
              "difference = after - before, mean and 95 % t interval over the episodes. *Left "
              "building*: episodes with a pose in the free space outside the building "
-             "(`Map.exterior`). *Before from*: the folder of the baseline episodes.\n"]
+             "(`Map.exterior`). *Before from*: the folder of the baseline episodes. An after side "
+             f"of `{TODAY}` is today's Table II, not a copy made just after the change: its "
+             "difference holds every change made since as well (the sections that follow).\n"]
     for title, before, after, what in EFFECTS:
         missing = [f for f in before + after if not (RESULTS / f / "episodes").is_dir()]
         if missing:
@@ -151,7 +155,8 @@ def main(argv=None) -> int:
             continue
         table = paired([RESULTS / f for f in before], [RESULTS / f for f in after],
                        data_dir=args.data)
-        parts.append(f"## {title}\n\n{' + '.join(before)} -> {' + '.join(after)}: {what}.\n\n"
+        today = " (today's Table II)" if after == [TODAY] else ""
+        parts.append(f"## {title}\n\n{' + '.join(before)} -> {' + '.join(after)}{today}: {what}.\n\n"
                      + df_to_markdown(table, digits=1, index=False) + "\n")
     text = "\n".join(parts)
     (EFFECTS_DIR / "README.md").write_text(text)

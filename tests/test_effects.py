@@ -108,3 +108,19 @@ def test_generated_paired_counts_identical_episodes_and_names_a_missing_folder(t
     assert "| mapexrl_plus − utility_greedy | 1.0 |" in text and text.split("\n")[6].endswith("| 3 |")
     with pytest.raises(SystemExit, match="no episodes.csv"):
         generated_paired.main([str(tmp_path / "nowhere")])
+
+
+def test_an_after_side_of_today_is_labelled(tmp_path, monkeypatch):
+    maps = _tiny_map(tmp_path)
+    inside = [(10, 20), (12, 20)]
+    _folder(tmp_path / "results", "before", [100.0, 200.0], [inside, inside])
+    _folder(tmp_path / "results" / "evaluation", "ensemble", [110.0, 190.0], [inside, inside])
+    _folder(tmp_path / "results", "frozen", [110.0, 190.0], [inside, inside])
+    monkeypatch.setattr(effects, "RESULTS", tmp_path / "results")
+    monkeypatch.setattr(effects, "EFFECTS_DIR", tmp_path / "results")
+    monkeypatch.setattr(effects, "EFFECTS", [("Moving", ["before"], [effects.TODAY], "a -> b"),
+                                             ("Frozen", ["before"], ["frozen"], "a -> c")])
+    assert effects.main(["--data", str(maps)]) == 0
+    text = (tmp_path / "results" / "README.md").read_text()
+    assert "before -> evaluation/ensemble (today's Table II): a -> b." in text
+    assert "before -> frozen: a -> c." in text
