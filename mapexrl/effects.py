@@ -65,6 +65,11 @@ EFFECTS = [
      ["effects/lookahead_retrain_before"], [TODAY],
      "733226d -> 5ac41c4: MapExRL+ (lookahead) and No-Pred+ (lookahead) trained again with the "
      "current code by their committed command; results/plus_lookahead/retrain.md"),
+    ("MapExRL and No-Pred retrained with the paper profile (issue 15, sessions 25-27)",
+     ["effects/paper_retrain_before"], [TODAY],
+     "b0dc9be -> ddccd56 (MapExRL) and 09cda4b (No-Pred): the two paper-faithful policies trained "
+     "again with the paper's hyper-parameters on the current predictor and code (one thread "
+     "each); results/effects/paper_retrain.md"),
 ]
 
 
