@@ -95,16 +95,49 @@ def code_sha(path: str | os.PathLike) -> str:
     return _file_sha(str(p), st.st_mtime_ns, st.st_size)
 
 
+@functools.lru_cache(maxsize=1)
+def import_graph():
+    """:mod:`grimp`'s import graph of the ``mapexrl`` package (import-linter's graph builder),
+    built once per process."""
+    import grimp
+    return grimp.build_graph("mapexrl", cache_dir=None)
+
+
+def module_closure(modules: Sequence[str]) -> set[str]:
+    """The given ``mapexrl`` modules, every ``mapexrl`` module they import in turn (at module
+    level or in a function), and the packages that hold them (their ``__init__`` runs first)."""
+    graph = import_graph()
+    named = {m for m in modules if m in graph.modules}
+    out = set(named) | {"mapexrl"}
+    for m in named:
+        out |= graph.find_upstream_modules(m)
+    out |= {".".join(m.split(".")[:i]) for m in set(out) for i in range(1, m.count(".") + 1)}
+    return out
+
+
+def module_file(module: str) -> Path:
+    """The source file of a ``mapexrl`` module or package."""
+    rel = Path(*module.split("."))
+    f = REPO_ROOT / rel.with_suffix(".py")
+    return f if f.exists() else REPO_ROOT / rel / "__init__.py"
+
+
+#: the modules whose import closure an episode's result depends on: the evaluation, and the
+#: class a committed SAC/PPO policy file names by pickle (read by name, so no import shows it)
+EPISODE_MODULES = ("mapexrl.evaluation", "mapexrl.rl.extractor")
+
+
 def library_sha() -> str:
-    """Short hash of the library's code and data (``mapexrl/**/*.py`` by :func:`code_sha`, and
-    ``mapexrl/data``): what an episode's result depends on besides its config and weights.
-    Unlike :func:`code_version` it changes neither with a commit that leaves the library alone
-    nor with an edit of comments or docstrings."""
+    """Short hash of the library code an episode runs and of the library's data: the files of
+    :data:`EPISODE_MODULES`' import closure (:func:`module_closure`) by :func:`code_sha`, and
+    ``mapexrl/data``. A module the evaluation never imports (reports, effects, the pipeline, the
+    training loops) does not move it, nor does a commit that leaves the library alone, nor an
+    edit of comments or docstrings (unlike :func:`code_version`)."""
     root = REPO_ROOT / "mapexrl"
-    files = sorted(p for p in root.rglob("*") if p.is_file() and "__pycache__" not in p.parts
-                   and (p.suffix == ".py" or "data" in p.relative_to(root).parts[:1]))
+    code = {module_file(m) for m in module_closure(EPISODE_MODULES)}
+    data = {p for p in (root / "data").rglob("*") if p.is_file() and "__pycache__" not in p.parts}
     h = hashlib.sha256()
-    for f in files:
+    for f in sorted(code | data):
         h.update(str(f.relative_to(root)).encode())
         h.update(code_sha(f).encode())
     return h.hexdigest()[:12]

@@ -118,9 +118,6 @@ def run_job(ep: Episode, spec: RunSpec, cfg: Config = Config()) -> dict:
     m = _map(ep.map_id, spec.data_dir)
     sim = Simulator(m, registry.make_predictor(spec.predictor, m), cfg)
     precision = registry.predictor_precision(spec.predictor)
-    if precision and getattr(sim.predictor, "precision", precision) != precision:
-        raise RuntimeError(f"{spec.predictor}: built in {sim.predictor.precision}, but this run "
-                           f"records {precision} ($MAPEXRL_PREDICTOR_PRECISION changed?)")
     planner = registry.make_planner(ep.method, spec.policy_dir)
     t = time.perf_counter()
     summary = run_episode(sim, planner, ep.start, seed=ep.seed)

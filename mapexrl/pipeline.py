@@ -33,7 +33,7 @@ from unittest import mock
 
 from traitlets.config import Config as TraitletsConfig
 
-from .artifacts import code_sha
+from .artifacts import code_sha, module_closure, module_file
 from .config import REPO_ROOT, resolve_data_dir
 from .maps import available_maps, split_ids
 from .progress import PROGRESS_ENV
@@ -299,17 +299,10 @@ def _notebook_source(stage: Stage) -> Path:
     return nb.with_suffix(".py") if nb.with_suffix(".py").exists() else nb
 
 
-@functools.lru_cache(maxsize=1)
-def _import_graph():
-    import grimp  # import-linter's graph builder: only to compute stamps
-    return grimp.build_graph("mapexrl", cache_dir=None)
-
-
 def imported_modules(source: Path) -> set[str]:
     """The ``mapexrl`` modules a file imports, and every ``mapexrl`` module those import in turn
     (at module level or in a function: :mod:`grimp`'s import graph of the package), with the
     packages that hold them (their ``__init__`` runs first)."""
-    graph = _import_graph()
     text = source.read_text()
     if source.suffix == ".ipynb":   # a notebook without its jupytext pair: its code cells
         cells = json.loads(text).get("cells", [])
@@ -322,25 +315,14 @@ def imported_modules(source: Path) -> set[str]:
         elif isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "mapexrl":
             named.add(node.module)
             named |= {f"{node.module}.{a.name}" for a in node.names}
-    named = {m for m in named if m in graph.modules}
-    out = set(named) | {"mapexrl"}
-    for m in named:
-        out |= graph.find_upstream_modules(m)
-    out |= {".".join(m.split(".")[:i]) for m in set(out) for i in range(1, m.count(".") + 1)}
-    return out
-
-
-def _module_file(module: str) -> Path:
-    rel = Path(*module.split("."))
-    f = REPO_ROOT / rel.with_suffix(".py")
-    return f if f.exists() else REPO_ROOT / rel / "__init__.py"
+    return module_closure(sorted(named))
 
 
 def stage_reads(stage: Stage, paths: StagePaths) -> list[Path]:
     """What a stage's stamp hashes: its notebook, the library modules it imports (transitively),
     the library's data files and the stage's extra inputs that exist."""
     nb = _notebook_source(stage)
-    modules = sorted(_module_file(m) for m in imported_modules(nb))
+    modules = sorted(module_file(m) for m in imported_modules(nb))
     return [nb, *modules, REPO_ROOT / "mapexrl" / "data"] + \
         [REPO_ROOT / p for p in stage_inputs(stage, paths) if (REPO_ROOT / p).exists()]
 

@@ -1,6 +1,7 @@
 import json
 import math
 import os
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -8,6 +9,7 @@ import pytest
 from scipy import stats
 
 from mapexrl import evaluation, tables
+from mapexrl.config import REPO_ROOT
 from mapexrl.generator import generate_floor_plan, write_mapex
 from mapexrl.maps import load_map
 
@@ -231,3 +233,41 @@ def test_library_hash_ignores_documentation(tmp_path):
     b.write_text('"""Another doc."""\nimport os\n\ndef f(x):\n    return x + 1\n')
     c.write_text('"""Doc."""\nimport os\n\n\ndef f(x):\n    """What f does."""\n    return x + 2\n')
     assert code_sha(a) == code_sha(b) != code_sha(c)
+
+
+def test_library_hash_covers_what_an_episode_runs_and_nothing_else(monkeypatch):
+    """library_sha reads the import closure of the evaluation (and the class a policy file names
+    by pickle): an edit of the simulator or of a policy's network reruns the episodes, an edit of
+    the reports, the pipeline or the training loop does not (session 27)."""
+    import pickletools
+    import zipfile
+    from mapexrl import artifacts
+    from mapexrl.rl.checkpoints import MOVED_CLASSES
+    closure = artifacts.module_closure(artifacts.EPISODE_MODULES)
+    assert {"mapexrl.simulator", "mapexrl.lidar", "mapexrl.planners", "mapexrl.rl.agents",
+            "mapexrl.rl.plus_nets", "mapexrl.prediction.ensemble", "mapexrl.rl.extractor"} <= closure
+    assert not {"mapexrl.reports", "mapexrl.effects", "mapexrl.pipeline", "mapexrl.rl.training",
+                "mapexrl.cli"} & closure
+    # every mapexrl class a committed SB3 policy file unpickles is in the closure
+    for variant in ("mapexrl", "no_pred", "motion_primitive"):
+        with zipfile.ZipFile(REPO_ROOT / "weights" / "policies" / variant / "policy.pt") as z:
+            pkl = z.read(next(n for n in z.namelist() if n.endswith("data.pkl")))
+        ops = list(pickletools.genops(pkl))
+        named = {ops[i - 2][1] for i, (op, _, _) in enumerate(ops)
+                 if op.name == "STACK_GLOBAL" and str(ops[i - 2][1]).startswith("mapexrl")}
+        named |= {str(a).split()[0] for op, a, _ in ops if op.name == "GLOBAL" and str(a).startswith("mapexrl")}
+        named = {MOVED_CLASSES.get((m, "MapEncoderExtractor"), m) for m in named}
+        assert named and named <= closure, (variant, named - closure)
+
+    before = artifacts.library_sha()
+    real = artifacts.code_sha
+
+    def edited(target):
+        return lambda path: "edited" if Path(path).name == target else real(path)
+
+    monkeypatch.setattr(artifacts, "code_sha", edited("reports.py"))
+    assert artifacts.library_sha() == before
+    monkeypatch.setattr(artifacts, "code_sha", edited("simulator.py"))
+    assert artifacts.library_sha() != before
+    monkeypatch.setattr(artifacts, "code_sha", edited("extractor.py"))
+    assert artifacts.library_sha() != before
