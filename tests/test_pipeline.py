@@ -5,7 +5,7 @@ from pathlib import Path
 import nbformat
 import pytest
 
-from mapexrl import pipeline
+from mapexrl import artifacts, pipeline
 from mapexrl.config import REPO_ROOT
 
 
@@ -22,6 +22,7 @@ def tiny_stage(tmp_path, monkeypatch):
     nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
     (tmp_path / "nb.ipynb").write_text(nbformat.writes(nb))
     monkeypatch.setattr(pipeline, "REPO_ROOT", tmp_path)
+    monkeypatch.setattr(artifacts, "REPO_ROOT", tmp_path)  # where module_file finds the modules
     (tmp_path / "mapexrl").mkdir()
     (tmp_path / "notebooks").mkdir()
     return pipeline.Stage("tiny", "nb.ipynb", outputs=("out_{profile}.txt",))
@@ -181,6 +182,7 @@ def test_a_stage_shows_its_progress_in_the_terminal(tmp_path, monkeypatch, capfd
     nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
     (tmp_path / "nb.ipynb").write_text(nbformat.writes(nb))
     monkeypatch.setattr(pipeline, "REPO_ROOT", tmp_path)
+    monkeypatch.setattr(artifacts, "REPO_ROOT", tmp_path)  # where module_file finds the modules
     monkeypatch.setattr(pipeline, "imported_modules", lambda source: {"mapexrl"})
     monkeypatch.setattr(pipeline, "stage_outputs", lambda st, paths: list(st.outputs))
     (tmp_path / "mapexrl").mkdir()
