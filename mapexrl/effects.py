@@ -49,8 +49,7 @@ EFFECTS = [
      "of 0.5; it moves every method's IoU and reward. MapExRL+ and No-Pred+ were also retrained "
      "(with this threshold and the total-variance score), so their rows carry both changes"),
     ("Predicted walls thinned to the ridges of the mean (issue 14)",
-     ["effects/ridge_before"],
-     [TODAY],
+     ["effects/ridge_before"], [TODAY],
      "cd71a5e -> 2c0e25a: a cell of the predicted map is a wall where the ensemble mean is >= "
      "0.15 and a ridge of the mean on the predictor grid (mapexrl.walls, chosen on validation "
      "maps, calibrate --rule ridge) instead of mean >= 0.35; it moves every method's IoU, reward "

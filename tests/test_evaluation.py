@@ -252,11 +252,9 @@ def test_library_hash_covers_what_an_episode_runs_and_nothing_else(monkeypatch):
     for variant in ("mapexrl", "no_pred", "motion_primitive"):
         with zipfile.ZipFile(REPO_ROOT / "weights" / "policies" / variant / "policy.pt") as z:
             pkl = z.read(next(n for n in z.namelist() if n.endswith("data.pkl")))
-        ops = list(pickletools.genops(pkl))
-        named = {ops[i - 2][1] for i, (op, _, _) in enumerate(ops)
-                 if op.name == "STACK_GLOBAL" and str(ops[i - 2][1]).startswith("mapexrl")}
-        named |= {str(a).split()[0] for op, a, _ in ops if op.name == "GLOBAL" and str(a).startswith("mapexrl")}
-        named = {MOVED_CLASSES.get((m, "MapEncoderExtractor"), m) for m in named}
+        # torch writes pickle protocol 2: a class is a GLOBAL "module name"
+        classes = {tuple(a.split()) for op, a, _ in pickletools.genops(pkl) if op.name == "GLOBAL"}
+        named = {MOVED_CLASSES.get(c, c[0]) for c in classes if c[0].startswith("mapexrl")}
         assert named and named <= closure, (variant, named - closure)
 
     before = artifacts.library_sha()
